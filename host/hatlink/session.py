@@ -44,7 +44,7 @@ from .teleop import Command, Teleop
 
 log = logging.getLogger(__name__)
 
-__all__ = ["Session", "SessionRecord", "TICK_HZ"]
+__all__ = ["Session", "SessionObserver", "SessionRecord", "TICK_HZ"]
 
 TICK_HZ = 10.0  #: robot command rate (the paper's 10 Hz)
 
@@ -55,6 +55,28 @@ if TYPE_CHECKING:
 EventHandler = Callable[[float, str, "dict[str, Any]"], None]
 #: ``on_tick(gated, command)``: after each command the robot received.
 TickHandler = Callable[[GatedCommand, Command], None]
+
+
+class SessionObserver:
+    """Something that watches a session as it runs: a ROS 2 publisher, a live view, a log.
+
+    Register with :meth:`Session.add_observer`.  Each method is called
+    synchronously, in the session's own order, after the session has handled
+    the input (so ``session.teleop``, ``session.gate`` and ``session.last_*``
+    already describe it); the defaults do nothing.  An observer only reads:
+    nothing it does reaches the robot.  An exception from an observer ends
+    :meth:`Session.arun` with the robot stopped, like one from ``on_tick``.
+    Times are session times (s).
+    """
+
+    def on_frame(self, t_s: float, frame: Frame) -> None:
+        """An orientation frame received at ``t_s`` has been through Teleop and the gate."""
+
+    def on_tick(self, t_s: float, gated: GatedCommand, command: Command) -> None:
+        """The robot was just given ``gated`` (Teleop had asked for ``command``) at ``t_s``."""
+
+    def on_event(self, t_s: float, name: str, info: dict[str, Any]) -> None:
+        """A session event: ``"teleop"`` (``action``, ``mode``) or ``"gate"`` (``reason``)."""
 
 
 class StopFlag(Protocol):
@@ -177,6 +199,12 @@ class Session:
         #: the link while :meth:`run` runs (its state and counters, for a status line)
         self.hat: "AsyncHat | None" = None
         self.robot_open = False
+        #: watchers of frames, ticks and events (:meth:`add_observer`)
+        self.observers: list[SessionObserver] = []
+
+    def add_observer(self, observer: SessionObserver) -> None:
+        """Call ``observer``'s methods for every frame, tick and event from now on."""
+        self.observers.append(observer)
 
     # -- input ----------------------------------------------------------------
     @property
@@ -224,6 +252,8 @@ class Session:
             self.operator.on_shake(t, self.teleop.last_shake_swing_deg)
         self.operator.on_frame(t, frame)
         self._apply_actions(t)
+        for ob in self.observers:
+            ob.on_frame(t, frame)
         if self.per_frame:
             self._command(t, self.teleop.tick(t))
 
@@ -313,10 +343,14 @@ class Session:
         self._ticks.append((t, cmd.mode, cmd.state, tuple(vel[j] for j in ACTUATORS)))
         if self.on_tick is not None:
             self.on_tick(gated, cmd)
+        for ob in self.observers:
+            ob.on_tick(t, gated, cmd)
 
     def _event(self, t: float, name: str, **info: Any) -> None:
         if self.on_event is not None:
             self.on_event(t, name, info)
+        for ob in self.observers:
+            ob.on_event(t, name, info)
 
     def finish(self, t_end: float | None = None) -> None:
         """Run the ticks up to ``t_end`` (default: the last receive time plus 0.5 s,
