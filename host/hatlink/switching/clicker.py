@@ -183,6 +183,16 @@ class ClickerOperator(_Queue):
         self._poll(t_s)
         return super().actions_due(t_s)
 
+    def prompt(self, t_s: float) -> str | None:
+        """The gestures and what each would do now; while counting, the presses so far."""
+        nxt = MODES[(MODES.index(self.mode) + 1) % len(MODES)]
+        prev = MODES[(MODES.index(self.mode) - 1) % len(MODES)]
+        choices = f"1 stop, 2 next mode ({nxt}), 3 previous ({prev}), hold {self.clicks.hold_s:g} s: start"
+        if self.clicks.counting:
+            n = self.clicks.presses
+            return f"counting clicks: {n} so far (robot stopped); {choices}"
+        return f"click: {choices}"
+
     def _poll(self, t_s: float) -> None:
         with self._lock:
             n, self._keys = self._keys, 0

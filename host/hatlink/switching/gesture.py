@@ -56,3 +56,10 @@ class GestureOperator(_Queue):
         else:
             # Not started: a small shake cannot start the robot; close the switch.
             self.push(t_s, "cancel")
+
+    def prompt(self, t_s: float) -> str | None:
+        """What a small and a large head shake would do now."""
+        if not self.running:
+            return f"shake your head widely (over {self.large_swing_deg:g}°) to start"
+        nxt = MODES[(MODES.index(self.mode) + 1) % len(MODES)]
+        return f"small head shake: next mode ({nxt}); wide shake (over {self.large_swing_deg:g}°): pause"

@@ -44,6 +44,21 @@ class Operator(Protocol):
         """Each orientation frame, received at ``t_s`` (its ``button`` flag: the hat's switch)."""
         ...
 
+    # Optional (not part of the protocol, so any operator still fits it):
+    #   def prompt(self, t_s: float) -> str | None
+    # what the switch input is waiting for at ``t_s``, in the user's words, for
+    # the live views; read it with :func:`switch_prompt`.
+
+
+def switch_prompt(operator: object, t_s: float) -> str | None:
+    """What ``operator`` is waiting for at session time ``t_s`` ("say a command", …),
+    from its optional ``prompt(t_s)`` method; None when it has none or says nothing."""
+    prompt = getattr(operator, "prompt", None)
+    if prompt is None:
+        return None
+    text = prompt(t_s)
+    return text if isinstance(text, str) and text else None
+
 
 class _Queue:
     """Timed actions, handed out in time order (the base of the operators here)."""
@@ -53,6 +68,10 @@ class _Queue:
 
     def on_frame(self, t_s: float, frame: "Frame") -> None:
         """A frame: nothing to do unless the operator reads the hat's switch."""
+
+    def prompt(self, t_s: float) -> str | None:
+        """What the switch input waits for at ``t_s``, in words (None: nothing particular)."""
+        return None
 
     def __init__(self) -> None:
         self._q: list[Action] = []
@@ -131,6 +150,14 @@ class ScriptedOperator(_Queue):
         self.unmatched_shakes.append(t_s)
         self.push(t_s + self.speech_delay_s, "cancel")
 
+    def prompt(self, t_s: float) -> str | None:
+        """The script's next decision, in words."""
+        if not self._q:
+            return "scripted: a head shake asks for the next scripted mode"
+        at, action, mode = self._q[0]
+        what = f"switch to {mode}" if action == "mode" else action
+        return f"scripted: {what} at {at:.1f} s"
+
     @property
     def missed_requests(self) -> list[Any]:
         """Scripted requests whose shake was not recognised."""
@@ -158,3 +185,8 @@ class CyclingOperator(_Queue):
     def on_shake(self, t_s: float, swing_deg: float = 0.0) -> None:
         self._mode = MODES[(MODES.index(self._mode) + 1) % len(MODES)]
         self.push(t_s + self.speech_delay_s, "mode", self._mode)
+
+    def prompt(self, t_s: float) -> str | None:
+        """Which mode the next shake selects."""
+        nxt = MODES[(MODES.index(self._mode) + 1) % len(MODES)]
+        return f"shake your head: next mode ({nxt})"

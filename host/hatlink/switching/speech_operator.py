@@ -105,6 +105,14 @@ class SpeechSwitch:
         self._close()
         return self._decide(at, "cancel", None, "nothing heard", "repeat")
 
+    def prompt(self, t_s: float) -> str:
+        """What the user may say now (for the live views)."""
+        if self.open_until is not None and t_s <= self.open_until:
+            left = self.open_until - t_s
+            return (f'say a command ({left:.0f} s left): "start", "stop" or '
+                    '"switch to drive|arm|wrist|gripper"')
+        return 'shake your head, then say a command; "stop" at any time'
+
     def _close(self) -> None:
         self.open_until = self.opened_at = None
 
@@ -216,6 +224,10 @@ class SpeechOperator:
         return self._due.due(t_s)
 
     # -- the audio timeline ----------------------------------------------------
+    def prompt(self, t_s: float) -> str | None:
+        """What the user may say at ``t_s`` (the listening window's state)."""
+        return self.switch.prompt(t_s)
+
     def _now_audio(self) -> float:
         return self._seg_t0 + self._fed / RATE_HZ
 
@@ -334,6 +346,11 @@ class LiveSpeechOperator:
 
     def on_frame(self, t_s: float, frame: "Frame") -> None:
         """Frames carry nothing for speech."""
+
+    def prompt(self, t_s: float) -> str | None:
+        """What the user may say at ``t_s`` (the listening window's state)."""
+        with self._lock:
+            return self.switch.prompt(t_s)
 
     def actions_due(self, t_s: float) -> list["Action"]:
         stream: Any = self.listener.stream
