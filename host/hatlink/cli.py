@@ -27,6 +27,7 @@ COMMANDS = [
     "record",
     "decode",
     "profile",
+    "export",
 ]
 
 
