@@ -13,14 +13,15 @@ An implementation writes :meth:`Robot._apply`; see docs/architecture.md for
 how to add one.  Here: :class:`hatlink.robots.sim.SimStretch` (kinematic, no
 hardware), :class:`hatlink.robots.printer.PrintRobot` (a line per
 command, for dry runs) and :class:`hatlink.robots.stretch.StretchRobot`
-(a real Stretch through stretch_body; docs/robots.md).
+(a real Stretch through stretch_body; docs/robots.md) and
+:class:`hatlink.robots.ros2.Ros2Robot` (stretch_driver on ROS 2; docs/ros2.md).
 """
 
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
 from types import MappingProxyType
-from typing import Mapping
+from typing import Any, Mapping
 
 from ..profiles import ACTUATORS, STRETCH_LIMITS
 from ..safety import GatedCommand
@@ -75,12 +76,22 @@ class Robot(ABC):
         self.close()
 
 
-ROBOTS = ("stretch", "sim", "print")
+ROBOTS = ("stretch", "sim", "print", "ros2")
 
 
-def open_robot(name: str = "sim") -> Robot:
+def open_robot(name: str = "sim", **options: Any) -> Robot:
     """A robot by name (not yet opened): ``"stretch"`` drives a Hello Robot Stretch
-    through stretch_body, ``"sim"`` is the kinematic Stretch, ``"print"`` prints each command."""
+    through stretch_body, ``"sim"`` is the kinematic Stretch, ``"print"`` prints each command,
+    ``"ros2"`` publishes to stretch_driver on ROS 2 (``options``: keywords of
+    :class:`~hatlink.robots.ros2.Ros2Robot`; needs the ``ros2`` extra)."""
+    if name == "ros2":
+        from .ros2 import Ros2Robot
+
+        return Ros2Robot(**options)
+    if options:
+        from ..errors import ConfigError
+
+        raise ConfigError(f"robot {name!r} takes no options (got {', '.join(sorted(options))})")
     if name == "stretch":
         from .stretch import StretchRobot
 
