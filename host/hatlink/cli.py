@@ -21,6 +21,7 @@ COMMANDS = [
     "config",
     "demo",
     "teleop",
+    "monitor",
     "plot",
     "scan",
     "pair",

@@ -52,6 +52,9 @@ def register(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> None
     p.add_argument("--overwrite", action="store_true", help="replace an existing --record file")
     p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds of session time")
     p.add_argument("--quiet", action="store_true", help="no live status line")
+    p.add_argument("--monitor", action="store_true",
+                   help="the live terminal view (tilt against the thresholds, mode, switch prompt, commanded "
+                   "speeds, gate, link health; docs/live-view.md) instead of the status line")
     p.add_argument("--mic", default=None, metavar="DEVICE",
                    help="microphone for --switch speech: a sounddevice device number or name (default: the system's)")
     add_link_options(p)
@@ -147,7 +150,7 @@ def run(args: argparse.Namespace) -> int:
     last = [0.0]
 
     def on_tick(gated: Any, cmd: Any) -> None:
-        if args.quiet:
+        if args.quiet or args.monitor:
             return
         now = time.monotonic()
         if now - last[0] >= (0.2 if tty else 1.0):
@@ -166,6 +169,9 @@ def run(args: argparse.Namespace) -> int:
         keys.start()
     if listener is not None:
         listener.start()
+    from ..live.terminal import LiveMonitor
+
+    monitor = LiveMonitor(session).start() if args.monitor else None
     ended = "the source ended"
     from .sigterm import EXIT_TERMINATED, Terminated, stop_requested
 
@@ -181,11 +187,13 @@ def run(args: argparse.Namespace) -> int:
     except KeyboardInterrupt as e:  # a second Ctrl-C or SIGTERM
         ended = "SIGTERM" if isinstance(e, Terminated) else "Ctrl-C"
     finally:
+        if monitor is not None:
+            monitor.stop()
         if keys is not None:
             keys.restore()
         if listener is not None:
             listener.close()
-        if tty and not args.quiet:
+        if tty and not args.quiet and not args.monitor:
             print(file=sys.stderr)
     print(f"hatlink teleop: stopped ({ended}); the robot was told to stop. "
           f"{session.gate.interventions} gate interventions, {len(session.mode_switches)} mode switches"
