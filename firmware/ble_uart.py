@@ -68,6 +68,7 @@ _ADV_FLAGS = const(0x06)  # LE general discoverable, BR/EDR not supported
 
 ADV_MAX = const(31)
 ADV_INTERVAL_US = const(100000)
+ADV_RETRY_CHECKS = const(50)  # check() calls between retries of a failed gap_advertise
 
 # The NUS UUIDs (host/hatlink/link/ble.py has them too; a host test pins
 # the two copies together).
@@ -158,6 +159,9 @@ class BLEUART:
         self.insecure = 0  # links dropped: refused bond, pairing outside the window, weak key, timeout
         self.irq_errors = 0
         self.advertisements = 0
+        self.advertising = False  # our last gap_advertise worked and no central came since
+        self.adv_failures = 0  # gap_advertise calls that raised
+        self._adv_retry_in = 0
         self.rx_overflow = 0  # RX writes dropped, queue full (only the IRQ writes it)
         self._overflow_answered = 0  # of those, answered (only the main loop writes it)
         self.pending = []  # queued RX writes (bytes, bonded), oldest first
@@ -204,13 +208,20 @@ class BLEUART:
             self._log(msg)
 
     def advertise(self):
+        """Start advertising (connectable).  A failure (OSError: EBUSY,
+        ENOMEM while the controller is busy; the stack stopped the old
+        advertisement first, so the hat is then invisible) is counted and
+        retried by check() every ADV_RETRY_CHECKS samples."""
         if self.locked:
             return
         try:
             self._ble.gap_advertise(ADV_INTERVAL_US, adv_data=self.adv_data, resp_data=self.resp_data)
             self.advertisements += 1
+            self.advertising = True
         except OSError:
-            pass  # retried on the next disconnect or by main's LED/state loop
+            self.advertising = False
+            self.adv_failures += 1
+            self._adv_retry_in = ADV_RETRY_CHECKS
 
     def _drop(self, conn):
         """Ask the stack to disconnect conn.  The disconnect IRQ comes later
@@ -251,11 +262,21 @@ class BLEUART:
             conn = data[0]
             raw = bytes(data[2])  # copy: the view dies with the IRQ
             addr = format_addr(raw)
-            # A resolvable private address (random, top bits 01) is what an
-            # unbonded phone or Mac shows; its identity is known only after
-            # bonding, so the allowlist is applied then (_secured).
+            # The stack reports the identity address of a central whose
+            # resolvable private address (random, top bits 01) it resolved
+            # with a bonded peer's IRK; an RPA still shown here is a central
+            # the hat has no bond with (a new phone or Mac, or a bonded one
+            # whose keys the hat lost).  Its identity is known only once it
+            # bonds, so the allowlist is applied then (_secured).  With the
+            # pairing window closed it can neither bond nor be a guest:
+            # turned away now rather than holding the hat for
+            # SECURE_TIMEOUT_MS.
             private = data[1] == 1 and raw[0] & 0xC0 == 0x40
-            allowed = not self.allowlist or addr in self.allowlist or private
+            if private:
+                allowed = self.bonds.accepting
+            else:
+                allowed = not self.allowlist or addr in self.allowlist
+            self.advertising = False  # the stack stopped it for this connection
             if self.locked or not allowed or self.conn is not None:
                 # locked, not allowed, or only one central at a time
                 self.rejected += 1
@@ -287,7 +308,8 @@ class BLEUART:
                 self._drop_after_reply = False
                 self.pending = []
                 self.bonds.end_link()
-            self.advertise()
+            if self.conn is None:
+                self.advertise()  # never while a central is served
         elif event == _IRQ_GATTS_WRITE:
             conn, handle = data[0], data[1]
             if handle != self._rx_handle or conn != self.conn or self.level == LEVEL_NONE:
@@ -389,9 +411,13 @@ class BLEUART:
         """Main loop, once per sample: drop a link that was not secured
         within SECURE_TIMEOUT_MS of connecting, or one whose bond was just
         forgotten (after its reply went out); retry a disconnect the stack
-        refused to start."""
+        refused to start, and advertising that failed to start."""
         if self._redrop:
             self._drop(self._redrop.pop(0))
+        if self.conn is None and not self.advertising and not self._rejecting:
+            self._adv_retry_in -= 1
+            if self._adv_retry_in <= 0:
+                self.advertise()
         if self.conn is None or self._dropping == self.conn:
             return  # nothing to check, or already being dropped
         if self._drop_after_reply:

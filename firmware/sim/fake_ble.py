@@ -18,9 +18,26 @@
 #   read for the resolving list, _IRQ_GET_SECRET (2, i, None) for i = 0, 1,
 #   ... until None (ble_hs_misc_restore_irks).  With no IRQ handler yet the
 #   GET answers None and the SET False: the stack's fixed IRK is used.
-# - A central using resolvable private addresses is reported by its
+# - A central using resolvable private addresses (phones, Macs: a new RPA
+#   every connection here, every ~15 min on a real phone) is reported by its
 #   identity address only if the resolving list has its IRK; otherwise the
-#   connect IRQ carries the random address.
+#   connect IRQ carries the random address.  modbluetooth_nimble.c reports
+#   desc.peer_id_addr at BLE_GAP_EVENT_CONNECT (central_gap_event_cb), which
+#   is the identity only when the controller resolved the RPA (NimBLE puts
+#   every bonded peer's IRK in the controller's resolving list:
+#   ble_hs_misc_restore_irks at sync, ble_store_write_peer_sec ->
+#   ble_hs_pvcy_add_entry when a bond is written).  The connect IRQ is the
+#   only one that carries an address: after a bonding pairing NimBLE moves
+#   the link to the identity address (ble_sm_persist_keys sets
+#   bhc_peer_addr and sends BLE_GAP_EVENT_IDENTITY_RESOLVED, which
+#   MicroPython does not pass on), so the firmware learns the identity only
+#   from the keys it is asked to store; the _IRQ_CENTRAL_DISCONNECT then
+#   carries the identity (event->disconnect.conn.peer_id_addr).  A pairing
+#   without bonding distributes no identity: the link keeps the RPA.
+# - A central can connect only while the hat advertises connectable, and
+#   advertising stops when one connects (NimBLE ends the advertising
+#   procedure with the connection; MicroPython does not restart it): a
+#   second central's connect() finds nothing and returns None.
 # - Characteristic permissions (ble_att_svr_check_perms): a write to a
 #   characteristic with _FLAG_WRITE_ENCRYPTED on a link that is not
 #   encrypted is refused: the central gets ATT error 0x0F (insufficient
@@ -73,11 +90,13 @@
 
 ENOMEM = 12
 ENODEV = 19
+EINVAL = 22
 ENOTCONN = 107
 EALREADY = 114
 EBUSY = 16
 
 DISCONNECT_DELAY_MS = 50  # gap_disconnect -> _IRQ_CENTRAL_DISCONNECT
+ADV_DATA_MAX = 31  # BLE_HCI_MAX_ADV_DATA_LEN, legacy advertising and scan response
 
 _IRQ_CENTRAL_CONNECT = 1
 _IRQ_CENTRAL_DISCONNECT = 2
@@ -235,7 +254,8 @@ class _Link:
     def __init__(self, central, addr_type, addr):
         self.central = central
         self.addr_type = addr_type
-        self.addr = addr  # as reported in the connect IRQ
+        self.addr = addr  # as reported in the connect IRQ (peer_id_addr)
+        self.ota_addr = addr  # the address it connected from, over the air
         self.id_key = addr_key(addr_type, addr)
         self.encrypted = False
         self.authenticated = False
@@ -279,6 +299,9 @@ class FakeBLE:
         self._next_handle = 1
         self.adverts = []  # (interval_us, adv_data, resp_data, connectable)
         self.advertising = False
+        self._connectable = True
+        self.connect_misses = 0  # connect() calls while the hat did not advertise
+        self.fail_advertise = []  # errnos the next gap_advertise calls raise
         self.connections = []  # conn handles
         self._links = {}  # conn handle -> _Link
         self._notes = [None] * record_limit  # preallocated (heap fragmentation)
@@ -287,6 +310,7 @@ class FakeBLE:
         self.plain_notifies = 0  # notifications sent on a link that was not encrypted
         self.fail_notify = 0  # the next N notifications raise ENOMEM
         self.disconnect_requests = []  # conn handles the firmware dropped
+        self.disconnects_reported = []  # (conn, addr_type, addr) of every _IRQ_CENTRAL_DISCONNECT
         self.fail_disconnect = []  # errnos the next gap_disconnect calls raise
         self.store_write_failures = 0  # persist writes the handler answered False
         self.pairings = []  # (conn, ok, bonded, sc) of every pair()
@@ -335,7 +359,12 @@ class FakeBLE:
                 self.sm[key] = bool(v)
             elif key == "io":
                 self.sm[key] = int(v)
-            elif key not in ("rxbuf", "addr_mode"):
+            elif key != "addr_mode":
+                # rxbuf too: the ESP32 port builds with
+                # MICROPY_PY_BLUETOOTH_USE_SYNC_EVENTS (ports/esp32/
+                # mpconfigport.h), and extmod/modbluetooth.c knows rxbuf
+                # only without it, so config(rxbuf=...) is "unknown config
+                # param" there (elsewhere < 16 or > 65535 is a ValueError)
                 raise ValueError("unknown config param")
         return None
 
@@ -389,11 +418,26 @@ class FakeBLE:
             self.on_notify(conn_handle, value_handle, data)
 
     def gap_advertise(self, interval_us, adv_data=None, resp_data=None, connectable=True):
+        # mp_bluetooth_gap_advertise_start stops the running advertisement
+        # first, then ble_gap_adv_set_data / ble_gap_adv_rsp_set_data refuse
+        # more than BLE_HCI_MAX_ADV_DATA_LEN (31) bytes with BLE_HS_EINVAL
+        # -> OSError(EINVAL): a failed call leaves the hat not advertising.
+        # Not active: ERRNO_BLUETOOTH_NOT_ACTIVE (ENODEV).
         if interval_us is None:
             self.advertising = False
             return
+        if not self._active:
+            raise OSError(ENODEV)
+        self.advertising = False
+        if self.fail_advertise:
+            raise OSError(self.fail_advertise.pop(0))
+        adv = bytes(adv_data or b"")
+        resp = bytes(resp_data or b"")
+        if len(adv) > ADV_DATA_MAX or len(resp) > ADV_DATA_MAX:
+            raise OSError(EINVAL)
         self.advertising = True
-        self.adverts.append((interval_us, bytes(adv_data or b""), bytes(resp_data or b""), connectable))
+        self._connectable = bool(connectable)
+        self.adverts.append((interval_us, adv, resp, connectable))
 
     def gap_disconnect(self, conn_handle):
         if conn_handle not in self.connections:
@@ -498,11 +542,17 @@ class FakeBLE:
         self.settle()
         if central is None:
             central = FakeCentral(addr, random=addr_type == 1)
+        if not (self._active and self.advertising and self._connectable):
+            self.connect_misses += 1  # nobody answers: the central times out
+            return None
         t, a = central.address()
+        ota = a
         if central.private and central.id_key in self.resolving:
             t, a = central.id_type, _addr_bytes(central.identity)  # resolved
         self.connections.append(conn_handle)
-        self._links[conn_handle] = _Link(central, t, a)
+        link = _Link(central, t, a)
+        link.ota_addr = ota
+        self._links[conn_handle] = link
         self.advertising = False
         self._deliver(_IRQ_CENTRAL_CONNECT, conn_handle, t, a)
         return central
@@ -511,7 +561,7 @@ class FakeBLE:
         """The central (or the link) goes away."""
         self.settle()
         if conn_handle in self.connections:
-            self._deliver(_IRQ_CENTRAL_DISCONNECT, conn_handle, 0, b"\0" * 6)
+            self._deliver_disconnect(conn_handle)
 
     def link(self, conn_handle=0):
         """The stack's view of a link (encrypted, bonded, ...), or None."""
@@ -556,6 +606,7 @@ class FakeBLE:
         key = c.id_key
         link.id_key = key
         if bonding:
+            link.addr_type, link.addr = c.id_type, _addr_bytes(c.identity)
             self._persist(OUR_SEC, key, sec_value(key, key_size, ediv, rand, ltk, self.irk, False, sc))
             self._persist(PEER_SEC, key, sec_value(key, key_size, ediv, rand, ltk, c.irk, False, sc))
             self.resolving[key] = c.irk
@@ -717,4 +768,9 @@ class FakeBLE:
         while self._pending:
             event, conn = self._pending.pop(0)
             if event == _IRQ_CENTRAL_DISCONNECT and conn in self.connections:
-                self._deliver(event, conn, 0, b"\0" * 6)
+                self._deliver_disconnect(conn)
+
+    def _deliver_disconnect(self, conn):
+        link = self._links[conn]
+        self.disconnects_reported.append((conn, link.addr_type, bytes(link.addr)))
+        self._deliver(_IRQ_CENTRAL_DISCONNECT, conn, link.addr_type, link.addr)

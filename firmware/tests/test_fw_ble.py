@@ -5,6 +5,7 @@
 
 import ble_uart
 from fake_ble import FIXED_IRK, FakeBLE, FakeCentral
+from fwtest import raises
 from hatrig import ORIENTATION, Rig
 
 NUS_LE = bytes(
@@ -86,12 +87,74 @@ def test_disconnect_reconnect_readvertises_and_resumes():
     assert u.conn == 6
 
 
-def test_a_second_central_is_turned_away():
+def test_a_second_central_finds_no_hat_while_one_is_served():
     rig = Rig()
-    rig.ble.connect(2, "AA:BB:CC:DD:EE:09")
+    assert not rig.ble.advertising  # the stack stopped advertising at the connect
+    assert rig.ble.connect(2, "AA:BB:CC:DD:EE:09") is None and rig.ble.connect_misses == 1
     rig.run(5)
+    assert not rig.ble.advertising and rig.sampler.uart.advertising is False
+    assert rig.ble.connections == [1] and rig.sampler.uart.bonded
+
+
+def test_a_second_central_is_turned_away_if_the_stack_lets_one_in():
+    # Advertising restarted behind the firmware's back (the REPL, say): a
+    # second central can then connect; the hat keeps the first and does not
+    # advertise again when the second one is gone.
+    rig = Rig()
+    rig.ble.gap_advertise(100000, adv_data=rig.sampler.uart.adv_data)
+    assert rig.ble.connect(2, "AA:BB:CC:DD:EE:09") is not None
+    rig.run(10)
     assert rig.sampler.uart.conn == 1 and rig.ble.disconnect_requests == [2]
-    assert rig.sampler.uart.bonded  # the first one keeps its secured link
+    assert rig.ble.connections == [1] and rig.sampler.uart.bonded  # the first one keeps its link
+    assert not rig.ble.advertising  # not restarted while the first is served
+
+
+def test_advertising_that_fails_to_start_is_retried():
+    # gap_advertise stops the old advertisement before it can fail (EBUSY,
+    # ENOMEM: modbluetooth_nimble.c mp_bluetooth_gap_advertise_start), so a
+    # hat that gave up would stay invisible until a reboot.
+    rig = Rig()
+    u = rig.sampler.uart
+    rig.ble.fail_advertise = [16, 12]  # EBUSY, then ENOMEM
+    rig.ble.disconnect(1)
+    assert not rig.ble.advertising and u.adv_failures == 1
+    n = rig.sampler.samples  # run(n) runs until n samples in all
+    rig.run(n + ble_uart.ADV_RETRY_CHECKS - 1)
+    assert not rig.ble.advertising and u.adv_failures == 1
+    rig.run(n + ble_uart.ADV_RETRY_CHECKS)
+    assert u.adv_failures == 2 and not rig.ble.advertising  # the second attempt failed too
+    rig.run(n + 2 * ble_uart.ADV_RETRY_CHECKS)
+    assert rig.ble.advertising and u.advertising and u.adv_failures == 2
+    assert rig.connect_host(2) and u.bonded
+
+
+def test_advertising_data_over_31_bytes_is_refused_and_ours_fits():
+    ble = FakeBLE()
+    ble.active(True)
+    ok = bytes(31)
+    ble.gap_advertise(100000, adv_data=ok, resp_data=ok)
+    assert ble.advertising
+    for adv, resp in ((bytes(32), ok), (ok, bytes(32))):
+        try:
+            ble.gap_advertise(100000, adv_data=adv, resp_data=resp)
+            raised = None
+        except OSError as e:
+            raised = e.args[0]
+        assert raised == 22 and not ble.advertising  # EINVAL; the old advertisement was stopped
+    for name in ("H", "HAT-1A2B", "a-very-long-hat-name", "x" * 40):
+        adv, resp = ble_uart.advertising_payloads(name)
+        ble.gap_advertise(100000, adv_data=adv, resp_data=resp)
+        assert ble.advertising and len(adv) <= 31 and len(resp) <= 31, name
+
+
+def test_rxbuf_is_an_unknown_config_param_on_the_esp32_and_unused():
+    ble = FakeBLE()
+    ble.active(True)
+    assert raises(ValueError, lambda: ble.config(rxbuf=256))
+    assert raises(ValueError, lambda: ble.config("rxbuf"))
+    rig = Rig()  # the firmware never asks for it: it boots and streams
+    rig.run(5)
+    assert len(rig.orientation()) == 5
 
 
 def test_nothing_is_notified_while_not_connected():

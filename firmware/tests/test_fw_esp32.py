@@ -200,18 +200,20 @@ def test_the_hats_handler_survives_its_own_errors():
 
 def _refused(rig, errnos):
     rig.ble.fail_disconnect = list(errnos)
-    rig.ble.connect(2, central=FakeCentral("AA:BB:CC:DD:EE:02"))  # a second central: refused
+    # a public address not on the allowlist: turned away in the connect IRQ
+    assert rig.ble.connect(2, central=FakeCentral("AA:BB:CC:DD:EE:02")) is not None
 
 
-def test_a_second_central_is_dropped_even_when_gap_disconnect_fails_first():
-    rig = Rig()
+def test_a_refused_central_is_dropped_even_when_gap_disconnect_fails_first():
+    rig = Rig(connect=False, config={"allowlist": ["AA:BB:CC:DD:EE:01"]})
     u = rig.sampler.uart
     _refused(rig, [EBUSY, ENOMEM])
     assert 2 in rig.ble.connections and u.drop_failures == 1
     rig.run(samples=10)
     assert 2 not in rig.ble.connections, rig.ble.connections
     assert u.drop_failures == 2 and u.rejected == 1
-    assert rig.ble.connections == [1] and u.conn == 1  # the host kept its link
+    assert rig.ble.advertising and u.conn is None  # advertising again once it is gone
+    assert rig.connect_host(1) and u.conn == 1 and u.bonded  # the owner's host gets in
 
 
 def test_a_link_judged_insecure_is_dropped_even_when_gap_disconnect_fails():

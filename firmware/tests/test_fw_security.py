@@ -3,6 +3,7 @@
 # changes, reconnects and power cycles, and the attacks docs/security.md
 # names.  Runs under pytest and in the MicroPython VM (tools/mptest.py).
 
+import ble_uart
 import bonds
 import commands
 import pairing
@@ -305,6 +306,70 @@ def test_a_phone_with_private_addresses_is_known_by_its_identity_once_bonded():
     assert any("guest from" in m for m in rig3.logs)
 
 
+def test_a_bonded_phone_with_rotating_private_addresses_is_let_in_on_every_reconnect():
+    # The phone shows a new resolvable private address on every connection;
+    # the stack resolves it with the IRK from the bond (also after a power
+    # cycle: the IRKs come back from bonds.bin at active(True)) and reports
+    # the identity, which is on the allowlist.
+    phone = FakeCentral("C4:00:00:00:00:09", random=True, private=True, seed=21)
+    cfg = {"allowlist": ["C4:00:00:00:00:09"], "pair_window_s": 60}
+    rig = Rig(connect=False, central=phone, config=cfg)
+    assert rig.connect_host(1, phone) and rig.sampler.uart.bonded
+    rig.run(5)
+    seen = [rig.ble.link(1).ota_addr]
+    rig.ble.disconnect(1)
+    rig.run(until_s=61.0)  # the pairing window is closed now
+    assert not rig.sampler.window.is_open
+    for conn in (2, 3, 4):
+        rig.ble.connect(conn, central=phone)
+        link = rig.ble.link(conn)
+        seen.append(link.ota_addr)
+        assert rig.sampler.uart.peer == "C4:00:00:00:00:09", conn  # resolved
+        assert rig.ble.encrypt(conn) and rig.sampler.uart.bonded, conn
+        n = len(rig.orientation())
+        rig.run(rig.sampler.samples + 5)
+        assert len(rig.orientation()) == n + 5, conn
+        rig.ble.disconnect(conn)
+    assert len(set(seen)) == 4 and all(a[0] & 0xC0 == 0x40 for a in seen)  # four different RPAs
+    # a power cycle: same bond file, a new stack
+    again = Rig(connect=False, central=phone, bond_flash=rig.bond_flash, config=cfg)
+    again.run(until_s=61.0)
+    again.ble.connect(1, central=phone)
+    assert again.sampler.uart.peer == "C4:00:00:00:00:09" and again.ble.encrypt(1)
+    assert again.sampler.uart.bonded and again.sampler.uart.identity == "C4:00:00:00:00:09"
+
+
+def test_an_unknown_private_address_is_turned_away_at_connect_once_the_window_is_closed():
+    # Not resolved by the stack = no bond here; with the window closed it
+    # can neither bond nor be a guest, so it must not hold the hat for the
+    # 20 s a link gets to be secured.
+    owner = FakeCentral("C4:00:00:00:00:09", random=True, private=True, seed=21)
+    for cfg in ({"pair_window_s": 0}, {"pair_window_s": 0, "allowlist": ["C4:00:00:00:00:0A"]}):
+        stranger = FakeCentral("C4:00:00:00:00:0A", random=True, private=True, seed=22)
+        rig = Rig(connect=False, central=owner, config=cfg)
+        rig.run(2)
+        assert rig.ble.connect(1, central=stranger) is not None
+        assert rig.ble.disconnect_requests == [1] and rig.sampler.uart.rejected == 1, cfg
+        rig.run(8)
+        assert rig.ble.connections == [] and rig.ble.advertising, cfg  # free for the owner at once
+        assert rig.sampler.uart.insecure == 0 and rig.sampler.bonds.identities() == []
+
+
+def test_a_new_phone_is_judged_by_the_identity_it_bonds_with_and_the_stack_moves_to_it():
+    phone = FakeCentral("C4:00:00:00:00:09", random=True, private=True, seed=23)
+    rig = Rig(connect=False, central=phone, config={"allowlist": ["C4:00:00:00:00:09"]})
+    rig.ble.connect(1, central=phone)
+    rpa = rig.ble.link(1).addr
+    assert rig.sampler.uart.peer == ble_uart.format_addr(rpa) and rpa[0] & 0xC0 == 0x40
+    assert rig.ble.pair(1) and rig.sampler.uart.identity == "C4:00:00:00:00:09"
+    # NimBLE moved the link to the identity (ble_sm_persist_keys); the
+    # disconnect IRQ carries it
+    assert rig.ble.link(1).addr == bytes((0xC4, 0, 0, 0, 0, 0x09))
+    rig.ble.disconnect(1)
+    assert rig.ble.disconnects_reported == [(1, 1, bytes((0xC4, 0, 0, 0, 0, 0x09)))]
+    assert rig.sampler.uart.conn is None and rig.ble.advertising
+
+
 def test_the_allowlist_still_turns_away_a_public_address_at_connect():
     rig = Rig(connect=False, config={"allowlist": ["aa:bb:cc:dd:ee:02"]})
     rig.ble.connect(1, "AA:BB:CC:DD:EE:01")
@@ -346,8 +411,9 @@ def test_a_locked_hat_does_not_advertise_and_takes_no_central():
     s = rig.sampler
     assert s.locked and s.uart.locked
     assert rig.ble.adverts == [] and not rig.ble.advertising
-    rig.ble.connect(1, central=rig.central)  # even a known host is turned away
-    assert rig.ble.disconnect_requests == [1] and s.uart.rejected == 1
+    # not advertising, so nobody can connect, not even a known host
+    assert rig.ble.connect(1, central=rig.central) is None and rig.ble.connect_misses == 1
+    assert rig.ble.connections == [] and s.uart.conn is None
     rig.run(until_s=31.0)
     assert rig.ble.notify_count == 0 and not s.window.is_open
     locks = [m for m in rig.logs if m.startswith("LOCKED: config.json is damaged")]
