@@ -86,6 +86,9 @@ TOPICS: dict[str, str] = {
 #: session seconds between two /diagnostics messages (and one at every intervention)
 DIAGNOSTICS_PERIOD_S = 1.0
 
+#: capture event → the link's state it starts (for /diagnostics)
+LINK_STATES = {"connected": "connected", "lost": "lost", "end": "ended"}
+
 #: ``progress(done, total)``: records of the capture handled so far, of all
 ProgressHandler = Callable[[int, int], None]
 
@@ -137,7 +140,7 @@ class McapObserver(SessionObserver):
         self._state: str | None = None
         self._next_diag: float | None = None
         self._link_state: str | None = None
-        self._last_frame_t: float | None = None
+        self._last_frame_t: float | None = None  # host time of the newest frame
         self.first_ns: int | None = None
         self.last_ns = 0
         schema_ids: dict[str, int] = {}
@@ -172,14 +175,17 @@ class McapObserver(SessionObserver):
         """An event record of the capture (``connected``, ``lost``, ``teleop``, ``gate``, …)."""
         self._json(EVENTS, t_unix_s, event)
 
-    def link_state(self, state: str) -> None:
-        """The link's state from the capture's events (``connected``, ``lost``, ``ended``)."""
-        self._link_state = state
+    def link_state(self, t_unix_s: float, state: str) -> None:
+        """The link's state from the capture's events (``connected``, ``lost``, ``ended``) at
+        host time ``t_unix_s``: a /diagnostics message at each change."""
+        if state != self._link_state:
+            self._link_state = state
+            self._diagnostics(t_unix_s, self.session.last_command.blocked if self.session.last_command else None)
 
     # -- SessionObserver -----------------------------------------------------------
     def on_frame(self, t_s: float, frame: Frame) -> None:
         t = self.receive_time_s
-        self._last_frame_t = t_s
+        self._last_frame_t = t
         self.write(FRAMES, UInt8MultiArray(data=encode(frame)), t)
         self.write(m.IMU, m.imu_msg(frame, t), t)
 
@@ -194,7 +200,7 @@ class McapObserver(SessionObserver):
             self._state = command.state
             self.write(m.STATE, m.state_msg(command.state), t)
         if self._next_diag is None or t_s >= self._next_diag:
-            self._diagnostics(t_s, gated.blocked)
+            self._diagnostics(t, gated.blocked)
             self._next_diag = t_s + DIAGNOSTICS_PERIOD_S
 
     def on_event(self, t_s: float, name: str, info: dict[str, Any]) -> None:
@@ -203,19 +209,20 @@ class McapObserver(SessionObserver):
             self._json(DECISIONS, t, {"t_s": t_s, "action": info.get("action"), "mode": info.get("mode")})
         elif name == "gate":
             self._json(GATE, t, {"t_s": t_s, "reason": info.get("reason"), "teleop_state": info.get("teleop_state")})
-            self._diagnostics(t_s, info.get("reason"))
+            self._diagnostics(t, info.get("reason"))
 
-    def _diagnostics(self, t_s: float, blocked: str | None) -> None:
+    def _diagnostics(self, t_unix_s: float, blocked: str | None) -> None:
+        """The health of the link, hat and gate now (host time ``t_unix_s``), on /diagnostics."""
         s = self.session
         f = s.last_frame
         battery = s.status[-1][1] if s.status else None
         self.write(
             m.DIAGNOSTICS,
             m.diagnostics_msg(
-                self.origin_s + t_s,
+                t_unix_s,
                 link_state=self._link_state,
                 frames_lost=s.decoder.stats.lost,
-                frame_age_s=None if self._last_frame_t is None else max(0.0, t_s - self._last_frame_t),
+                frame_age_s=None if self._last_frame_t is None else max(0.0, t_unix_s - self._last_frame_t),
                 battery_mv=None if battery is None else battery.battery_mv,
                 low_battery=bool(f is not None and f.low_battery),
                 calib=None if f is None else (f.calib_sys, f.calib_gyro, f.calib_accel, f.calib_mag),
@@ -224,7 +231,7 @@ class McapObserver(SessionObserver):
                 by_reason=dict(s.gate.by_reason),
                 blocked=blocked,
             ),
-            self.origin_s + t_s,
+            t_unix_s,
         )
 
 
@@ -337,12 +344,9 @@ def export_capture(
                     if name == "connected":
                         if session.decoder.stats.frames:
                             session.decoder.reset()  # a new byte stream (docs/capture-format.md)
-                        obs.link_state("connected")
-                    elif name == "lost":
-                        obs.link_state("lost")
-                    elif name == "end":
-                        obs.link_state("ended")
                     obs.capture_event(r.host_time_s, r.event)
+                    if name in LINK_STATES:
+                        obs.link_state(r.host_time_s, LINK_STATES[name])
                 if progress is not None and (i + 1) % step == 0:
                     progress(i + 1, total)
             session.finish()
