@@ -32,6 +32,16 @@
 #   the selection;
 # - an AXIS_MAP_CONFIG that maps one axis twice is not taken (datasheet 3.4:
 #   the previous configuration is restored), so only a read-back sees it.
+# - the axis remap (datasheet 3.4, AXIS_MAP_CONFIG 0x41: bits 1:0, 3:2, 5:4
+#   name the sensor axis (0 x, 1 y, 2 z) that becomes the remapped x, y, z;
+#   AXIS_MAP_SIGN 0x42: bits 2, 1, 0 negate the remapped x, y, z) is applied
+#   to the output as the chip applies it to its sensor data before fusion.
+#   placement is how the chip sits in the cap, given as the (AXIS_MAP_CONFIG,
+#   AXIS_MAP_SIGN) of the datasheet's placement P0..P7 (table 3-5) that turns
+#   the chip's axes into the head's (x forward, y left, z up); default P1,
+#   the chip's reset value.  The quaternion is then that of the remapped
+#   frame: q_head * q(M_placement * M_remap^T), so only the matching preset
+#   gives the head's pose (issue 16 item 9).
 #
 # Faults it can inject: random bus errors (ETIMEDOUT / EIO / NACK) at a rate,
 # chip self-resets at given times, a stuck bus (every transaction times
@@ -137,6 +147,40 @@ def _axis_map_ok(v):
     return a != 3 and b != 3 and c != 3 and a != b and b != c and a != c
 
 
+def remap_matrix(config, sign):
+    """The signed permutation of an axis remap: row i is remapped axis i
+    (x, y, z) as +-1 on the sensor axis it takes (datasheet 3.4)."""
+    m = [[0, 0, 0], [0, 0, 0], [0, 0, 0]]
+    for i in range(3):
+        m[i][(config >> (2 * i)) & 3] = -1 if sign & (4 >> i) else 1
+    return m
+
+
+def _matrix_quat(r):
+    """(w, x, y, z) of a proper rotation matrix r (rows of ints or floats)."""
+    t = r[0][0] + r[1][1] + r[2][2]
+    if t > 0.0:
+        k = 0.5 / (t + 1.0) ** 0.5
+        return (0.25 / k, (r[2][1] - r[1][2]) * k, (r[0][2] - r[2][0]) * k, (r[1][0] - r[0][1]) * k)
+    if r[0][0] >= r[1][1] and r[0][0] >= r[2][2]:
+        k = 2.0 * (1.0 + r[0][0] - r[1][1] - r[2][2]) ** 0.5
+        return ((r[2][1] - r[1][2]) / k, 0.25 * k, (r[0][1] + r[1][0]) / k, (r[0][2] + r[2][0]) / k)
+    if r[1][1] >= r[2][2]:
+        k = 2.0 * (1.0 + r[1][1] - r[0][0] - r[2][2]) ** 0.5
+        return ((r[0][2] - r[2][0]) / k, (r[0][1] + r[1][0]) / k, 0.25 * k, (r[1][2] + r[2][1]) / k)
+    k = 2.0 * (1.0 + r[2][2] - r[0][0] - r[1][1]) ** 0.5
+    return ((r[1][0] - r[0][1]) / k, (r[0][2] + r[2][0]) / k, (r[1][2] + r[2][1]) / k, 0.25 * k)
+
+
+def _qmul(a, b):
+    return (
+        a[0] * b[0] - a[1] * b[1] - a[2] * b[2] - a[3] * b[3],
+        a[0] * b[1] + a[1] * b[0] + a[2] * b[3] - a[3] * b[2],
+        a[0] * b[2] - a[1] * b[3] + a[2] * b[0] + a[3] * b[1],
+        a[0] * b[3] + a[1] * b[2] - a[2] * b[1] + a[3] * b[0],
+    )
+
+
 def _as_list(v):
     if v is None:
         return []
@@ -195,8 +239,12 @@ class BNO055Emulator:
         table_s=None,
         record=True,
         log_limit=600,
+        placement=(0x24, 0x00),
     ):
         self.trajectory = trajectory
+        self.placement = remap_matrix(placement[0], placement[1])
+        self._remap_key = -1  # (AXIS_MAP_CONFIG << 8 | SIGN) self._remap_q is for
+        self._remap_q = None  # the output rotation, None = identity
         self.clock = clock
         self.address = address
         self._prng = Prng(seed)
@@ -326,7 +374,10 @@ class BNO055Emulator:
             return
         # quaternion
         table = self._table
-        if table is not None:
+        rq = self._remap(t)
+        if rq is not None:
+            self._write_remapped(regs, rq, tick)
+        elif table is not None:
             base = 8 * (tick % self._table_n)
             for i in range(8):
                 regs[QUA_DATA + i] = table[base + i]
@@ -342,6 +393,41 @@ class BNO055Emulator:
             _i16_le(regs, EUL_DATA + 4, int(ypr[1] * 16))
         self._track_position(t)
         regs[CALIB_STAT] = self._calib_stat(t)
+
+    def _remap(self, t):
+        """The output rotation q(M_placement * M_remap^T) for the remap
+        registers now, or None when it is the identity (the firmware wrote
+        the placement's own preset)."""
+        regs = self._regs
+        key = (regs[AXIS_MAP_CONFIG] << 8) | regs[AXIS_MAP_SIGN]
+        if key != self._remap_key:
+            self._remap_key = key
+            p = self.placement
+            f = remap_matrix(regs[AXIS_MAP_CONFIG], regs[AXIS_MAP_SIGN])
+            c = [[sum(p[i][k] * f[j][k] for k in range(3)) for j in range(3)] for i in range(3)]
+            det = (
+                c[0][0] * (c[1][1] * c[2][2] - c[1][2] * c[2][1])
+                - c[0][1] * (c[1][0] * c[2][2] - c[1][2] * c[2][0])
+                + c[0][2] * (c[1][0] * c[2][1] - c[1][1] * c[2][0])
+            )
+            if det < 0:
+                # a mirrored frame: the datasheet's presets never give one
+                self._violation("left-handed axis remap", AXIS_MAP_CONFIG, t)
+                c = [[-v for v in row] for row in c]
+            ident = c[0][0] == 1 and c[1][1] == 1 and c[2][2] == 1
+            self._remap_q = None if ident else _matrix_quat(c)
+        return self._remap_q
+
+    def _write_remapped(self, regs, rq, tick):
+        ypr = self.trajectory(tick * FUSION_PERIOD_US / 1e6)
+        q = _qmul(pose.euler_to_quat(ypr[0], ypr[1], ypr[2]), rq)
+        r = pose.quat_to_registers(q[0], q[1], q[2], q[3])
+        for k in range(4):
+            _i16_le(regs, QUA_DATA + 2 * k, r[k])
+        e = pose.quat_to_euler(q[0], q[1], q[2], q[3])
+        _i16_le(regs, EUL_DATA, int((e[0] % 360.0) * 16))
+        _i16_le(regs, EUL_DATA + 2, int(e[2] * 16))
+        _i16_le(regs, EUL_DATA + 4, int(e[1] * 16))
 
     def _track_position(self, t):
         """The six-position routine: which axis gravity lies along (from the

@@ -2,7 +2,8 @@
 # and 7), and the firmware against it: offsets the chip refuses, a
 # realistic calibration progression and the save policy that works with
 # it, the not-ready window after CHIP_ID answers, a breakout without the
-# 32 kHz crystal, and configuration registers read back.
+# 32 kHz crystal, configuration registers read back, and the axis remap
+# of each mounting preset end to end (item 9).
 # Runs under pytest and in the MicroPython VM (tools/mptest.py).
 
 import math
@@ -10,7 +11,10 @@ import struct
 from binascii import crc32
 
 import bno055
+import bno055_emu
 import calib_store
+import config
+import pose
 from bno055_emu import OFFSET_LIMITS, BNO055Emulator
 from calib_store import MemoryStore
 from fake_clock import FakeClock
@@ -287,3 +291,58 @@ def test_the_hat_streams_from_a_breakout_without_the_crystal():
     faults = rig.sampler.fault_frames
     rig.run(n + 100)
     assert rig.sampler.fault_frames == faults
+
+
+# -- the axis remap, end to end (datasheet 3.4; issue 16 item 9) --------------
+
+
+def _tilted(pitch, roll):
+    return lambda t: (30.0, pitch, roll)
+
+
+def _head_angles(rig):
+    """(pitch, roll) of the last orientation frame, as the host computes them."""
+    f = rig.orientation()[-1]
+    s = 1.0 / 16384.0
+    yaw, pitch, roll = pose.quat_to_euler(f[3] * s, f[4] * s, f[5] * s, f[6] * s)
+    return pitch, roll
+
+
+def test_each_mounting_preset_gives_the_head_s_pitch_and_roll():
+    for name in sorted(config.MOUNTINGS):
+        for pitch, roll in ((20.0, 0.0), (0.0, 20.0), (-15.0, -25.0)):
+            rig = Rig(
+                trajectory=_tilted(pitch, roll),
+                config={"mounting": name},
+                emu={"placement": config.MOUNTINGS[name]},
+            )
+            rig.run(until_s=1.5)
+            p, r = _head_angles(rig)
+            assert abs(p - pitch) < 0.5 and abs(r - roll) < 0.5, (name, pitch, roll, p, r)
+
+
+def test_a_wrong_mounting_preset_turns_a_nod_into_something_else():
+    # the chip sits as P3 (turned 90 degrees about z) but config says P1:
+    # a nod forward shows up as a roll, and a tilt to the right as a nod back
+    emu = {"placement": config.MOUNTINGS["P3"]}
+    rig = Rig(trajectory=_tilted(20.0, 0.0), config={"mounting": "P1"}, emu=emu)
+    rig.run(until_s=1.5)
+    p, r = _head_angles(rig)
+    assert abs(p) < 0.5 and abs(abs(r) - 20.0) < 0.5, (p, r)
+    rig = Rig(trajectory=_tilted(0.0, 20.0), config={"mounting": "P1"}, emu=emu)
+    rig.run(until_s=1.5)
+    p, r = _head_angles(rig)
+    assert abs(abs(p) - 20.0) < 0.5 and abs(r) < 0.5, (p, r)
+    # upside down (P5: z flipped) under the default preset: the nod's sign flips
+    rig = Rig(trajectory=_tilted(20.0, 0.0), config={"mounting": "P1"}, emu={"placement": config.MOUNTINGS["P5"]})
+    rig.run(until_s=1.5)
+    p, r = _head_angles(rig)
+    assert not (abs(p - 20.0) < 0.5 and abs(r) < 0.5), (p, r)
+
+
+def test_the_remap_matrix_follows_the_datasheet_bits():
+    assert bno055_emu.remap_matrix(0x24, 0x00) == [[1, 0, 0], [0, 1, 0], [0, 0, 1]]  # P1, reset value
+    # P0: x <- -y, y <- x, z <- z
+    assert bno055_emu.remap_matrix(0x21, 0x04) == [[0, -1, 0], [1, 0, 0], [0, 0, 1]]
+    # P5: x <- y, y <- x, z <- -z
+    assert bno055_emu.remap_matrix(0x21, 0x01) == [[0, 1, 0], [1, 0, 0], [0, 0, -1]]
