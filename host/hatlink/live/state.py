@@ -171,7 +171,7 @@ class LinkView:
     the newest orientation frame (None before one); ``frames``: frames
     received; ``frames_lost``: frames the decoder found missing;
     ``reconnects``: connections after the first; ``battery_mv``: the newest
-    status report's (None: none yet or not measured); ``low_battery``: the
+    status report's (0: the hat does not measure it; None: no report yet); ``low_battery``: the
     newest frame's flag; ``calib``: BNO055 calibration levels (system, gyro,
     accel, mag; 0–3) of the newest frame; ``sensor_fault``: its fault flag.
     """
@@ -355,9 +355,9 @@ def _link_view(session: "Session", t: float, last_frame_t: float | None, frames:
         st = hat.stats
         reconnects = max(0, st.connects - 1)
         if hat.status is not None:
-            battery = hat.status.battery_mv or None
+            battery = hat.status.battery_mv
     elif session.status:
-        battery = session.status[-1][1].battery_mv or None
+        battery = session.status[-1][1].battery_mv
     age = max(0.0, t - last_frame_t) if last_frame_t is not None else None
     return LinkView(
         state=state,
@@ -428,8 +428,8 @@ class LiveStateObserver(SessionObserver):
             self.session, now_s, last_frame_t_s=self.last_frame_t_s, frames=self.frames, comfort=self.comfort
         )
 
-    def _publish(self) -> None:
-        state = self.snapshot()
+    def _publish(self, now_s: float | None = None) -> None:
+        state = self.snapshot(now_s)
         self.latest = state
         for cb in self._subscribers:
             cb(state)
@@ -438,10 +438,11 @@ class LiveStateObserver(SessionObserver):
     def on_frame(self, t_s: float, frame: "Frame") -> None:
         self.frames += 1
         self.last_frame_t_s = t_s
-        self._publish()
+        self._publish(t_s)
 
     def on_tick(self, t_s: float, gated: "GatedCommand", command: "Command") -> None:
-        self._publish()
+        # at the tick's own time: a tick due before a frame runs when that frame arrives
+        self._publish(t_s)
 
     def on_event(self, t_s: float, name: str, info: dict[str, Any]) -> None:
         self._publish()

@@ -278,10 +278,17 @@ def _link(s: LiveState) -> Text:
         t.append(f"  last frame {k.last_frame_age_s:.2f} s ago" + (" (STALE)" if old else ""),
                  "bold black on yellow" if old else "")
     t.append(f"  frames {k.frames}  lost {k.frames_lost}  reconnects {k.reconnects}")
-    if k.battery_mv is not None:
-        t.append(f"  battery {k.battery_mv} mV")
+    return t
+
+
+def _hat(s: LiveState) -> Text:
+    k = s.link
+    t = Text()
+    t.append("HAT ", "dim")
+    if k.battery_mv:
+        t.append(f"battery {k.battery_mv} mV")
     else:
-        t.append("  battery not reported", "dim")
+        t.append("battery not measured" if k.battery_mv == 0 else "no status report yet", "dim")
     if k.low_battery:
         t.append("  ⚠ LOW BATTERY", "bold black on yellow")
     if k.calib is not None:
@@ -321,6 +328,7 @@ def render(s: LiveState | None, *, snapshot_age_s: float | None = None) -> Rende
         Text(""),
         _gate(s),
         _link(s),
+        _hat(s),
     ]
     return Panel(Group(*parts), title="hatlink monitor", border_style="bold")
 
