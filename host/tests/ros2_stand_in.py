@@ -5,7 +5,7 @@ its launch file in hello-robot/stretch_ros2): it subscribes to
 ``/stretch/cmd_vel`` (geometry_msgs/Twist) and serves the std_srvs/Trigger
 services ``/switch_to_navigation_mode`` and ``/stop_the_robot``.  Unlike the
 driver it answers navigation mode with success only if ``--refuse`` is not
-given, and it also listens to hatlink's own topics (``/hatlink/...``,
+given (and serves a refusing one, ``/refusing/switch_to_navigation_mode``), and it also listens to hatlink's own topics (``/hatlink/...``,
 ``/diagnostics``).  Everything it gets goes to stdout as one JSON object a
 line; ``{"ready": true}`` first, once every subscription and service exists.
 
@@ -99,6 +99,9 @@ def main() -> None:
                             service("/switch_to_navigation_mode", not a.refuse,
                                     "cannot switch: robot not homed" if a.refuse else "Now in navigation mode."))
         node.create_service(Trigger, "/stop_the_robot", service("/stop_the_robot", True, "Stopped the robot."))
+        # a navigation-mode service that refuses, as stretch_driver does when it cannot switch
+        node.create_service(Trigger, "/refusing/switch_to_navigation_mode",
+                            service("/refusing/switch_to_navigation_mode", False, "cannot switch: robot not homed"))
 
     ex = SingleThreadedExecutor(context=ctx)
     ex.add_node(node)

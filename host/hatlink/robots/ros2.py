@@ -47,13 +47,13 @@ SERVICE_TIMEOUT_S = 5.0
 CLOSE_TIMEOUT_S = 2.0
 
 
-def command_qos() -> Any:
-    """The QoS of the command topics: reliable, keep last 1, volatile (see the module docstring)."""
+def command_qos(depth: int = 1) -> Any:
+    """The QoS of the command topics: reliable, keep last ``depth`` (1), volatile (see the module docstring)."""
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
     return QoSProfile(
         history=HistoryPolicy.KEEP_LAST,
-        depth=1,
+        depth=depth,
         reliability=ReliabilityPolicy.RELIABLE,
         durability=DurabilityPolicy.VOLATILE,
     )
@@ -76,7 +76,12 @@ class Ros2Robot(Robot):
     ``ROS_DOMAIN_ID`` or 0).  ``cmd_vel``/``joint_topic``: topic names.
     ``navigation_service``/``stop_service``: stretch_driver's Trigger services
     (empty string or None: do not call it).  ``service_timeout_s``: how long
-    :meth:`open` waits for the navigation-mode service.
+    :meth:`open` waits for the navigation-mode service.  ``depth``: the
+    keep-last depth of the command topics (1; only a recorder that must see
+    every command, such as the tests, wants more).  ``ack_timeout_s``: how
+    long :meth:`close` waits for the final zero to be acknowledged (with
+    depth 1 that takes milliseconds; a deep queue waits for Fast DDS's
+    heartbeat, about 3 s).
     """
 
     def __init__(
@@ -89,6 +94,8 @@ class Ros2Robot(Robot):
         navigation_service: str | None = "/switch_to_navigation_mode",
         stop_service: str | None = "/stop_the_robot",
         service_timeout_s: float = SERVICE_TIMEOUT_S,
+        depth: int = 1,
+        ack_timeout_s: float = CLOSE_TIMEOUT_S,
     ) -> None:
         from ..ros2 import require_rclpy
 
@@ -102,6 +109,8 @@ class Ros2Robot(Robot):
         self.navigation_service = navigation_service or None
         self.stop_service = stop_service or None
         self.service_timeout_s = service_timeout_s
+        self.depth = depth
+        self.ack_timeout_s = ack_timeout_s
         self._twist_pub: Any = None
         self._joint_pub: Any = None
         self._lock = threading.Lock()
@@ -150,7 +159,7 @@ class Ros2Robot(Robot):
         self.ros.open()
         try:
             node = self.ros.node
-            qos = command_qos()
+            qos = command_qos(self.depth)
             self._twist_pub = node.create_publisher(Twist, self.cmd_vel, qos)
             self._joint_pub = node.create_publisher(JointState, self.joint_topic, qos)
             if control_msgs_available():
@@ -188,8 +197,8 @@ class Ros2Robot(Robot):
         try:
             self.stop(0.0)
             for pub in (self._twist_pub, self._joint_pub):
-                if pub.get_subscription_count() and not pub.wait_for_all_acked(Duration(seconds=CLOSE_TIMEOUT_S)):
-                    log.warning("the final zero on %s was not acknowledged within %g s", pub.topic_name, CLOSE_TIMEOUT_S)
+                if pub.get_subscription_count() and not pub.wait_for_all_acked(Duration(seconds=self.ack_timeout_s)):
+                    log.warning("the final zero on %s was not acknowledged within %g s", pub.topic_name, self.ack_timeout_s)
             if self.stop_service:
                 try:
                     self.stop_result = self._trigger(self.stop_service, CLOSE_TIMEOUT_S)
