@@ -15,6 +15,13 @@
 # of the run spent busy-waiting with the lock held; longest_busy_us: the
 # longest such wait without a release.  The first 6 s (start-up,
 # calibration, the offsets save) are left out of the counts.
+# Then one line per rate for the flash writes (sim/fake_flash.py: every
+# write to the calibration store and bonds.bin stalls STALL_MS with the
+# interpreter held, as littlefs can), over the first 8 s (pairing, the
+# bond written, the offsets saved), with clock stretching:
+#   save rate=HZ stall_ms=S writes=W overruns=O gap_max_ms=G gap_min_ms=M
+# gap_max_ms / gap_min_ms: the longest / shortest time between two
+# orientation frames (a catch-up burst would show as a short one).
 
 import sys
 
@@ -81,6 +88,39 @@ def measure(rate, driver):
     )
 
 
+STALL_MS = 100
+
+
+class _Gaps:
+    def __init__(self):
+        self.last = None
+        self.max = 0
+        self.min = 1 << 30
+
+    def __call__(self, f, rig):
+        if f[0] != ORIENTATION:
+            return
+        if self.last is not None:
+            g = f[1] - self.last
+            self.max = max(self.max, g)
+            self.min = min(self.min, g)
+        self.last = f[1]
+
+
+def measure_save(rate):
+    g = _Gaps()
+    rig = Rig(config={"rate_hz": rate}, emu={"calib_s": 3.0}, flash_stall_ms=STALL_MS, keep=False, on_frame=g)
+    rig.i2c.stretch = ClockStretch(seed=rate)
+    rig.run(until_s=8.0)
+    writes = rig.store.slow.stalls + rig.bond_flash.slow.stalls
+    print(
+        "save rate=%d stall_ms=%d writes=%d overruns=%d gap_max_ms=%d gap_min_ms=%d"
+        % (rate, STALL_MS, writes, rig.sampler.overruns, g.max, g.min)
+    )
+
+
 for rate in (20, 50, 100):
     for driver in (DRIVER_LEGACY, DRIVER_NEW):
         measure(rate, driver)
+for rate in (20, 50, 100):
+    measure_save(rate)

@@ -80,6 +80,18 @@
 #   can fail with BLE_HS_EBUSY / ENOMEM while the controller is busy):
 #   fail_disconnect = [errno, ...] makes the next calls raise those, and
 #   the link stays up.
+# - Notifications take the host's buffers until the controller sends them
+#   at the link's connection events.  gatts_notify -> ble_gatts_notify_custom
+#   copies the value into an mbuf from NimBLE's msys pool; when none is
+#   free it fails with BLE_HS_ENOMEM -> OSError(ENOMEM) (modbluetooth_nimble.c
+#   ble_hs_err_to_errno), and the buffers come back only as packets go out
+#   (a few per connection event, as many as the two controllers agree on).
+#   The central chooses the interval (30-50 ms from Linux by default), so
+#   100 Hz frames outrun a slow link.  With a clock, set_link_rate(
+#   interval_ms, per_event, buffers) models that: at most `buffers`
+#   notifications wait, `per_event` leave at every connection event, and a
+#   notification that finds them all taken raises ENOMEM (counted in
+#   notify_enomem).  Without it every notification drains at once.
 # - An _IRQ_ENCRYPTION_UPDATE reports the link's security state as it is
 #   (modbluetooth_nimble.c reads it back with ble_gap_conn_find), so a
 #   failed pairing on a link that was already encrypted reports it still
@@ -309,6 +321,12 @@ class FakeBLE:
         self.notify_count = 0
         self.plain_notifies = 0  # notifications sent on a link that was not encrypted
         self.fail_notify = 0  # the next N notifications raise ENOMEM
+        self.notify_enomem = 0  # notifications refused for want of buffers (set_link_rate)
+        self._itvl_us = None
+        self._per_event = 4
+        self._tx_buffers = 12
+        self._queued = 0
+        self._event = -1
         self.disconnect_requests = []  # conn handles the firmware dropped
         self.disconnects_reported = []  # (conn, addr_type, addr) of every _IRQ_CENTRAL_DISCONNECT
         self.fail_disconnect = []  # errnos the next gap_disconnect calls raise
@@ -397,12 +415,43 @@ class FakeBLE:
     def gatts_read(self, value_handle):
         return bytes(self._values[value_handle])
 
+    def set_link_rate(self, interval_ms, per_event=4, buffers=12):
+        """A slow link: notifications drain per_event per connection event
+        every interval_ms; at most `buffers` wait (needs the clock).  None:
+        no limit."""
+        if interval_ms is not None and self._clock is None:
+            raise ValueError("set_link_rate needs FakeBLE(clock=...)")
+        self._itvl_us = None if interval_ms is None else int(interval_ms * 1000)
+        self._per_event = per_event
+        self._tx_buffers = buffers
+        self._queued = 0
+        self._event = -1
+
+    def _tx_room(self):
+        """Frees the buffers the connection events since the last call
+        sent; True if one is free now."""
+        if self._itvl_us is None:
+            return True
+        ev = int(self._clock.elapsed_us()) // self._itvl_us
+        if self._event < 0:
+            self._event = ev
+        sent = (ev - self._event) * self._per_event
+        self._event = ev
+        self._queued = self._queued - sent if self._queued > sent else 0
+        if self._queued >= self._tx_buffers:
+            return False
+        self._queued += 1
+        return True
+
     def gatts_notify(self, conn_handle, value_handle, data=None):
         if conn_handle not in self.connections:
             raise OSError(ENOTCONN)
         if self.fail_notify > 0:
             self.fail_notify -= 1
             raise OSError(ENOMEM)
+        if not self._tx_room():
+            self.notify_enomem += 1
+            raise OSError(ENOMEM)  # no msys mbuf free: the frame is not queued
         if data is None:
             data = self._values[value_handle]
         self.notify_count += 1

@@ -103,6 +103,12 @@ class FakeClock:
             self.longest_busy_us = run
         self.advance_us(n)
 
+    def hold_us(self, n):
+        """A C call that blocks n us without releasing the interpreter
+        lock (a flash write): time passes, counted as busy."""
+        if n > 0:
+            self._busy(n)
+
     def reset_busy(self):
         """Start busy_us, yield_us and longest_busy_us afresh."""
         self.busy_us = 0

@@ -15,6 +15,7 @@ from calib_store import FileStore, MemoryStore
 from fake_ble import FakeBLE, FakeCentral
 from fake_board import FakeADC, FakeLED, FakeWDT
 from fake_clock import FakeClock
+from fake_flash import SlowMemoryStore, SlowRamFlash
 from fake_i2c import FakeI2C
 
 ORIENTATION = 1
@@ -67,6 +68,8 @@ class Rig:
     same one to a second Rig for a power cycle); central: the host's
     FakeCentral (kept across power cycles too); connect: it connects at
     once on conn handle 1 and bonds (or re-encrypts if it has keys).
+    flash_stall_ms: the calibration store and the bond flash stall this
+    long on every write (littlefs; sim/fake_flash.py).
     """
 
     def __init__(
@@ -87,8 +90,14 @@ class Rig:
         bond_flash=None,
         central=None,
         button=None,
+        flash_stall_ms=None,
     ):
         self.clock = FakeClock(start_us)
+        if flash_stall_ms is not None:  # littlefs stalls (sim/fake_flash.py)
+            if store is None:
+                store = SlowMemoryStore(self.clock, flash_stall_ms)
+            if bond_flash is None:
+                bond_flash = SlowRamFlash(self.clock, flash_stall_ms)
         kw = emu or {}
         self.emu = BNO055Emulator(trajectory, self.clock, **kw) if chip else None
         # a timeout costs what it costs on the hat (main.I2C_TIMEOUT_US)

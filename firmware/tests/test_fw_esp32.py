@@ -6,6 +6,7 @@
 # Runs under pytest and in the MicroPython VM (tools/mptest.py).
 
 import board
+import frame
 import main
 from fake_clock import RTOS_TICK_US, FakeClock
 from hatrig import Rig
@@ -287,3 +288,84 @@ def test_the_switch_held_at_power_up_is_safe_mode():
         assert start.calls == 1
     finally:
         _rm(cfg_path)
+
+
+class _Watch:
+    """on_frame for long runs (the unix port's heap is small): orientation
+    frame gaps, overrun flags, the last status frame's drops."""
+
+    def __init__(self):
+        self.last_t = None
+        self.gaps = []  # gaps longer than 1.5 periods, ms
+        self.min_gap = 1 << 30
+        self.max_gap = 0
+        self.flagged = 0
+        self.status_drops = 0
+        self.period = 0
+
+    def __call__(self, f, rig):
+        if f[0] == 2:
+            self.status_drops = f[9]
+            return
+        if f[0] != 1:
+            return
+        if f[8] & frame.FLAG_OVERRUN:
+            self.flagged += 1
+        if self.last_t is not None:
+            g = f[1] - self.last_t
+            self.min_gap = min(self.min_gap, g)
+            self.max_gap = max(self.max_gap, g)
+            if g > self.period * 3 // 2:
+                self.gaps.append(g)
+        self.last_t = f[1]
+
+
+def test_a_slow_connection_interval_at_100_hz_drops_and_counts_frames_without_blocking():
+    # 50 ms connection events taking 4 notifications each: 80 frames/s leave,
+    # 101/s are made (100 orientation + 1 status); 12 host buffers fill in
+    # about half a second, then gatts_notify raises ENOMEM.
+    w = _Watch()
+    rig = Rig(config={"rate_hz": 100}, keep=False, on_frame=w)
+    rig.ble.set_link_rate(50, per_event=4, buffers=12)
+    rig.run(until_s=10.0)
+    s = rig.sampler
+    u = s.uart
+    assert rig.ble.notify_enomem > 0 and u.drops == rig.ble.notify_enomem
+    made = s.samples + s.status_frames
+    assert u.sent + u.drops >= made - 25  # every frame was tried (a few before the link)
+    assert 150 < u.drops < 260, u.drops
+    assert s.stats()["overruns"] == 0 and s.loop_errors == 0  # it never blocked or raised
+    assert w.status_drops > 0  # the status frame says frames were dropped
+    # at 20 Hz the same link keeps up: nothing is dropped
+    rig = Rig(config={"rate_hz": 20}, keep=False)
+    rig.ble.set_link_rate(50, per_event=4, buffers=12)
+    rig.run(until_s=10.0)
+    assert rig.sampler.uart.drops == 0 and rig.ble.notify_enomem == 0
+
+
+def test_a_flash_write_stall_is_a_counted_gap_never_a_burst():
+    # littlefs stalls 10-100 ms on a write with the interpreter held
+    # (sim/fake_flash.py): the bond written at pairing and the calibration
+    # saved once the chip is calibrated.  The sampler cannot sample through
+    # it; it must count the missed periods, flag the next frame, and go on
+    # on its own deadlines (no catch-up burst of frames).
+    for rate, stall in ((100, 100), (50, 40), (20, 100)):
+        period = 1000 // rate
+        w = _Watch()
+        w.period = period
+        rig = Rig(config={"rate_hz": rate}, emu={"calib_s": 3.0}, flash_stall_ms=stall, keep=False, on_frame=w)
+        rig.run(until_s=8.0)
+        s = rig.sampler
+        assert rig.store.saves == 1 and rig.store.slow.stalls == 1, rate
+        assert rig.bond_flash.slow.stalls >= 1
+        stalls = rig.store.slow.stalls + rig.bond_flash.slow.stalls
+        # each stall is one gap of about the stall (plus up to a period)
+        assert w.max_gap <= stall + 2 * period, (rate, w.max_gap)
+        assert len(w.gaps) == stalls, (rate, w.gaps)
+        # never a burst: no two frames closer than a period less a ms
+        assert w.min_gap >= period - 1, (rate, w.min_gap)
+        missed = s.stats()["overruns"]
+        assert stalls * (stall // period - 1) <= missed <= stalls * (stall // period + 1), (rate, missed)
+        assert w.flagged == stalls, (rate, w.flagged)
+        # the host's stale stop (0.2 s) is not reached by a 100 ms stall
+        assert w.max_gap < 200
