@@ -15,6 +15,7 @@ import threading
 from typing import Any, TextIO
 
 from .linkopts import add_link_options, link_url
+from .ros2opts import add_ros2_options, ros2_from_args
 
 SWITCHES = ("clicker", "gesture", "speech", "script", "cycle")
 
@@ -32,9 +33,10 @@ def register(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> None
         ),
     )
     p.add_argument("source", help="link URL, e.g. ble:HAT-1A2B, serial:/dev/ttyUSB0, sim:blanket")
-    p.add_argument("--robot", choices=("stretch", "sim", "print"), default="sim",
+    p.add_argument("--robot", choices=("stretch", "sim", "print", "ros2"), default="sim",
                    help="stretch: a Hello Robot Stretch through stretch_body (run it on the robot); sim: the "
-                   "kinematic Stretch; print: a line per command, for dry runs (default: %(default)s)")
+                   "kinematic Stretch; print: a line per command, for dry runs; ros2: stretch_driver on ROS 2 "
+                   "(/stretch/cmd_vel, docs/ros2.md) (default: %(default)s)")
     p.add_argument("--profile", default=None, help="Teleop profile: paper (default), study, a user profile or a TOML path")
     p.add_argument("--switch", choices=SWITCHES, default=None,
                    help="who decides start/stop/modes: clicker (the hat's switch, or any key here: a single "
@@ -58,6 +60,7 @@ def register(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> None
     p.add_argument("--mic", default=None, metavar="DEVICE",
                    help="microphone for --switch speech: a sounddevice device number or name (default: the system's)")
     add_link_options(p)
+    add_ros2_options(p)
     p.set_defaults(func=run)
 
 
@@ -145,7 +148,8 @@ def run(args: argparse.Namespace) -> int:
         operator = ClickerOperator(initial_mode)
         if sys.stdin.isatty():
             keys = _Keys(sys.stdin, operator.press)
-    robot = open_robot(args.robot)
+    ros = ros2_from_args(args)  # --robot ros2 / --ros-topics: the node the robot and the hat topics share
+    robot = ros.robot if ros is not None and ros.robot is not None else open_robot(args.robot)
     tty = sys.stderr.isatty()
     last = [0.0]
 
@@ -160,6 +164,8 @@ def run(args: argparse.Namespace) -> int:
 
     session = Session(url, robot, args.profile, operator=operator, initial_mode=initial_mode,
                       tick_hz=args.rate, per_frame=args.per_frame, on_tick=on_tick, keep_s=600.0)
+    if ros is not None:
+        ros.attach(session)  # the hat topics, whichever robot drives
     how = {"clicker": "press any key or the hat's switch: one press stops, a 1 s hold starts",
            "gesture": "a large head shake starts or pauses, a small one: the next mode",
            "speech": 'shake, then say "start" or "switch to drive|arm|wrist|gripper"; "stop" at any time',
@@ -193,6 +199,8 @@ def run(args: argparse.Namespace) -> int:
             keys.restore()
         if listener is not None:
             listener.close()
+        if ros is not None:
+            ros.close()
         if tty and not args.quiet and not args.monitor:
             print(file=sys.stderr)
     print(f"hatlink teleop: stopped ({ended}); the robot was told to stop. "
