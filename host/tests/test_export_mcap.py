@@ -30,7 +30,7 @@ try:
     from rclpy.serialization import deserialize_message
 
     from hatlink.ros2 import messages as m
-    from hatlink.ros2.mcap_export import DECISIONS, EVENTS, FRAMES, GATE, TOPICS, export_capture
+    from hatlink.ros2.mcap_export import CMD_VEL, DECISIONS, EVENTS, FRAMES, GATE, JOINT_VELOCITIES, TOPICS, export_capture
     from hatlink.ros2.schemas import DELIMITER, msg_file
 except ImportError as e:  # pragma: no cover - the ros2 extra is part of the test command
     raise ImportError(f"the MCAP export tests need the ros2 extra: pip install -e '.[ros2]' ({e})") from e
@@ -105,7 +105,7 @@ def test_frames_and_imu_equal_the_capture(demo):
 def test_commands_equal_an_independent_replay_and_the_live_session(demo):
     live, cap, res, (topics, _, _, _) = demo
     session, rec = session_from_capture(cap, warn=False)
-    twists, joints = topics[m.CMD_VEL], topics[m.JOINT_VELOCITIES]
+    twists, joints = topics[CMD_VEL], topics[JOINT_VELOCITIES]
     n = len(rec.tick_t)
     assert n > 400 and len(twists) == n and len(joints) == n
     origin = capture.read(cap)
@@ -192,6 +192,8 @@ def _all_types(cls, seen):
 def test_schemas_are_complete_ros2msg_definitions(demo):
     _, _, _, (_, _, schemas, channels) = demo
     assert set(channels) == set(TOPICS)
+    # playing the file must drive no robot: no topic a robot listens on
+    assert m.CMD_VEL not in channels and m.JOINT_VELOCITIES not in channels
     for topic, type_name in TOPICS.items():
         ch, sc = channels[topic], schemas[topic]
         assert ch.message_encoding == "cdr" and sc.encoding == "ros2msg" and sc.name == type_name
@@ -219,7 +221,7 @@ def test_profile_option_changes_the_commands(demo, tmp_path):
     assert res.profile == "study"
     topics, *_ = read_mcap(tmp_path / "study.mcap")
     _, rec = session_from_capture(cap, profile="study", warn=False)
-    lin = np.array([tw.linear.x for _, _, tw in topics[m.CMD_VEL]])
+    lin = np.array([tw.linear.x for _, _, tw in topics[CMD_VEL]])
     np.testing.assert_array_equal(lin, rec.velocities["base_translate"])
     _, paper = session_from_capture(cap, warn=False)
     assert not np.array_equal(lin, paper.velocities["base_translate"])

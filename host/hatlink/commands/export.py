@@ -15,8 +15,8 @@ def register(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> None
             "Re-run a capture through Teleop and the safety gate (with the capture's recorded decisions; "
             "without them, start 1 s in and each head shake selects the next mode) and write an MCAP file "
             "in rosbag2's format (profile ros2, CDR, ros2msg schemas): the frames' bytes, the head "
-            "orientation (sensor_msgs/Imu), the commands the robot would have got (geometry_msgs/Twist on "
-            "/stretch/cmd_vel, sensor_msgs/JointState), mode, state, the capture's events, the decisions, "
+            "orientation (sensor_msgs/Imu), the commands the robot would have got (geometry_msgs/Twist and "
+            "sensor_msgs/JointState, under /hatlink/replay/ so that playing the file drives no robot), mode, state, the capture's events, the decisions, "
             "the gate's interventions and diagnostics. Log times are host receive times. "
             "Needs the ros2 extra (pip install -e '.[ros2]'). Topics: docs/ros2.md, 'Export to MCAP'."
         ),
@@ -54,8 +54,7 @@ def run(args: argparse.Namespace) -> int:
         from ..ros2 import INSTALL_HINT, Ros2Unavailable
 
         raise Ros2Unavailable(f"the mcap package is not installed ({e}): {INSTALL_HINT}") from e
-    from ..ros2.mcap_export import FRAMES, export_capture
-    from ..ros2.messages import CMD_VEL
+    from ..ros2.mcap_export import CMD_VEL, FRAMES, export_capture
 
     src = Path(args.capture)
     out = Path(args.output) if args.output else src.with_suffix(".mcap")

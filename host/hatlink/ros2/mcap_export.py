@@ -50,10 +50,12 @@ from .schemas import full_definition
 log = logging.getLogger(__name__)
 
 __all__ = [
+    "CMD_VEL",
     "DECISIONS",
     "EVENTS",
     "FRAMES",
     "GATE",
+    "JOINT_VELOCITIES",
     "TOPICS",
     "ExportResult",
     "McapObserver",
@@ -68,13 +70,19 @@ EVENTS = "/hatlink/events"
 DECISIONS = "/hatlink/decisions"
 #: the safety gate's interventions in the re-run, JSON (std_msgs/String)
 GATE = "/hatlink/gate"
+#: the re-run's base commands (geometry_msgs/Twist).  Not stretch_driver's
+#: /stretch/cmd_vel, nor the live joint topic: `ros2 bag play` next to a running
+#: robot must not drive it unless someone remaps these on purpose (docs/ros2.md).
+CMD_VEL = "/hatlink/replay/cmd_vel"
+#: the re-run's lift/arm/wrist/gripper commands (sensor_msgs/JointState)
+JOINT_VELOCITIES = "/hatlink/replay/joint_velocities"
 
 #: topic → ROS 2 message type, in the order the channels are registered
 TOPICS: dict[str, str] = {
     FRAMES: "std_msgs/msg/UInt8MultiArray",
     m.IMU: "sensor_msgs/msg/Imu",
-    m.CMD_VEL: "geometry_msgs/msg/Twist",
-    m.JOINT_VELOCITIES: "sensor_msgs/msg/JointState",
+    CMD_VEL: "geometry_msgs/msg/Twist",
+    JOINT_VELOCITIES: "sensor_msgs/msg/JointState",
     m.MODE: "std_msgs/msg/String",
     m.STATE: "std_msgs/msg/String",
     EVENTS: "std_msgs/msg/String",
@@ -191,8 +199,8 @@ class McapObserver(SessionObserver):
 
     def on_tick(self, t_s: float, gated: GatedCommand, command: Command) -> None:
         t = self.origin_s + t_s
-        self.write(m.CMD_VEL, m.twist_msg(gated.velocities), t)
-        self.write(m.JOINT_VELOCITIES, m.joint_state_msg(gated.velocities, t), t)
+        self.write(CMD_VEL, m.twist_msg(gated.velocities), t)
+        self.write(JOINT_VELOCITIES, m.joint_state_msg(gated.velocities, t), t)
         if command.mode != self._mode:
             self._mode = command.mode
             self.write(m.MODE, m.mode_msg(command.mode), t)
