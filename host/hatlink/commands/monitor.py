@@ -12,6 +12,7 @@ import argparse
 import sys
 
 from .linkopts import add_link_options
+from .webopts import add_web_options
 
 
 def register(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> None:
@@ -37,6 +38,7 @@ def register(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> None
     p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds of session time")
     p.add_argument("--mic", default=None, metavar="DEVICE", help="microphone for --switch speech")
     add_link_options(p)
+    add_web_options(p)  # --web/--host/--camera: teleop's run serves them
     p.set_defaults(func=run)
 
 

@@ -16,6 +16,7 @@ from typing import Any, TextIO
 
 from .linkopts import add_link_options, link_url
 from .ros2opts import add_ros2_options, ros2_from_args
+from .webopts import add_web_options, start_web
 
 SWITCHES = ("clicker", "gesture", "speech", "script", "cycle")
 
@@ -61,6 +62,7 @@ def register(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> None
                    help="microphone for --switch speech: a sounddevice device number or name (default: the system's)")
     add_link_options(p)
     add_ros2_options(p)
+    add_web_options(p)
     p.set_defaults(func=run)
 
 
@@ -166,6 +168,7 @@ def run(args: argparse.Namespace) -> int:
                       tick_hz=args.rate, per_frame=args.per_frame, on_tick=on_tick, keep_s=600.0)
     if ros is not None:
         ros.attach(session)  # the hat topics, whichever robot drives
+    web = start_web(args)  # --web: binds its port and starts --camera now, before anything moves
     how = {"clicker": "press any key or the hat's switch: one press stops, a 1 s hold starts",
            "gesture": "a large head shake starts or pauses, a small one: the next mode",
            "speech": 'shake, then say "start" or "switch to drive|arm|wrist|gripper"; "stop" at any time',
@@ -178,6 +181,8 @@ def run(args: argparse.Namespace) -> int:
     from ..live.terminal import LiveMonitor
 
     monitor = LiveMonitor(session).start() if args.monitor else None
+    if web is not None:  # both views read one LiveStateObserver
+        web.watch(session, monitor.observer if monitor is not None else None)
     ended = "the source ended"
     from .sigterm import EXIT_TERMINATED, Terminated, stop_requested
 
@@ -195,6 +200,8 @@ def run(args: argparse.Namespace) -> int:
     finally:
         if monitor is not None:
             monitor.stop()
+        if web is not None:
+            web.close()
         if keys is not None:
             keys.restore()
         if listener is not None:
