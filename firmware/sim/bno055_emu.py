@@ -397,26 +397,32 @@ class BNO055Emulator:
     def _remap(self, t):
         """The output rotation q(M_placement * M_remap^T) for the remap
         registers now, or None when it is the identity (the firmware wrote
-        the placement's own preset)."""
+        the placement's own preset).  Allocates nothing unless they changed."""
         regs = self._regs
         key = (regs[AXIS_MAP_CONFIG] << 8) | regs[AXIS_MAP_SIGN]
         if key != self._remap_key:
             self._remap_key = key
-            p = self.placement
-            f = remap_matrix(regs[AXIS_MAP_CONFIG], regs[AXIS_MAP_SIGN])
-            c = [[sum(p[i][k] * f[j][k] for k in range(3)) for j in range(3)] for i in range(3)]
-            det = (
-                c[0][0] * (c[1][1] * c[2][2] - c[1][2] * c[2][1])
-                - c[0][1] * (c[1][0] * c[2][2] - c[1][2] * c[2][0])
-                + c[0][2] * (c[1][0] * c[2][1] - c[1][1] * c[2][0])
-            )
-            if det < 0:
-                # a mirrored frame: the datasheet's presets never give one
-                self._violation("left-handed axis remap", AXIS_MAP_CONFIG, t)
-                c = [[-v for v in row] for row in c]
-            ident = c[0][0] == 1 and c[1][1] == 1 and c[2][2] == 1
-            self._remap_q = None if ident else _matrix_quat(c)
+            self._remap_q = self._remap_rotation(regs[AXIS_MAP_CONFIG], regs[AXIS_MAP_SIGN], t)
         return self._remap_q
+
+    def _remap_rotation(self, config, sign, t):
+        # kept out of _remap: its comprehensions would make _remap allocate
+        # closure cells on every call under MicroPython
+        p = self.placement
+        f = remap_matrix(config, sign)
+        c = [[sum(p[i][k] * f[j][k] for k in range(3)) for j in range(3)] for i in range(3)]
+        det = (
+            c[0][0] * (c[1][1] * c[2][2] - c[1][2] * c[2][1])
+            - c[0][1] * (c[1][0] * c[2][2] - c[1][2] * c[2][0])
+            + c[0][2] * (c[1][0] * c[2][1] - c[1][1] * c[2][0])
+        )
+        if det < 0:
+            # a mirrored frame: the datasheet's presets never give one
+            self._violation("left-handed axis remap", AXIS_MAP_CONFIG, t)
+            c = [[-v for v in row] for row in c]
+        if c[0][0] == 1 and c[1][1] == 1 and c[2][2] == 1:
+            return None
+        return _matrix_quat(c)
 
     def _write_remapped(self, regs, rq, tick):
         ypr = self.trajectory(tick * FUSION_PERIOD_US / 1e6)

@@ -5,15 +5,37 @@
 
 class FakeADC:
     """machine.ADC on GPIO35: read_uv() returns the pin voltage for a
-    battery of `battery_mv` behind the 442k/160k divider."""
+    battery of `battery_mv` behind the 442k/160k divider, with the ESP32
+    ADC's noise: every read is off by up to noise_lsb LSB (triangular, the
+    sum of two uniform draws), one LSB being ~0.8 mV at the pin at 11 dB
+    attenuation (12 bits over ~3.3 V).  Espressif's ADC notes call the
+    ESP32's ADC noisy and advise multisampling; a few LSB of jitter from
+    read to read is what boards show (issue 16 item 9).  noise_lsb=0: exact.
+    """
 
-    def __init__(self, battery_mv=3900):
+    LSB_UV = 800
+
+    def __init__(self, battery_mv=3900, noise_lsb=6, seed=5):
         self.battery_mv = battery_mv
+        self.noise_lsb = noise_lsb
         self.reads = 0
+        self._s = seed or 0x9E3779B9
+
+    def _below(self, n):
+        x = self._s  # xorshift32, ints only (same on both interpreters)
+        x ^= (x << 13) & 0xFFFFFFFF
+        x ^= x >> 17
+        x ^= (x << 5) & 0xFFFFFFFF
+        self._s = x
+        return x % n
 
     def read_uv(self):
         self.reads += 1
-        return self.battery_mv * 1000 * 160 // 602
+        uv = self.battery_mv * 1000 * 160 // 602
+        n = self.noise_lsb
+        if n > 0:
+            uv += (self._below(n + 1) + self._below(n + 1) - n) * self.LSB_UV
+        return uv
 
 
 class FakeWDT:

@@ -37,6 +37,39 @@ def test_file_store_save_load_clear():
     assert store.load() is None
 
 
+def test_the_reported_battery_voltage_is_steady_despite_adc_noise():
+    # one ESP32 ADC read jitters by a few LSB (~3 mV of battery each)
+    adc = FakeADC(3900, noise_lsb=6, seed=9)
+    single = [battery.uv_to_mv(adc.read_uv()) for _ in range(60)]
+    assert max(single) - min(single) >= 25  # the noise is there
+    b = battery.Battery(adc)
+    got = [b.read_mv() for _ in range(60)]
+    assert max(got) - min(got) <= 8, (min(got), max(got))
+    assert all(abs(v - 3900) <= 6 for v in got)
+    assert adc.reads == 60 + 60 * battery.READS
+    # it follows a slow discharge within a few measurements
+    adc.battery_mv = 3860
+    for _ in range(12):
+        v = b.read_mv()
+    assert abs(v - 3860) <= 6, v
+    # and takes a big change (a charger) at once
+    adc.battery_mv = 4150
+    assert abs(b.read_mv() - 4150) <= 10
+
+
+def test_a_noisy_battery_near_the_threshold_does_not_flap_the_low_flag():
+    adc = FakeADC(3500, noise_lsb=6, seed=3)
+    b = battery.Battery(adc, low_mv=3500)
+    flips = 0
+    was = None
+    for _ in range(100):
+        b.read_mv()
+        if was is not None and b.low != was:
+            flips += 1
+        was = b.low
+    assert flips <= 1
+
+
 def test_battery_divider_and_low_flag_hysteresis():
     assert battery.uv_to_mv(1063123) == 4000  # 4.0 V behind 442k/160k
     adc = FakeADC(3900)
