@@ -243,3 +243,17 @@ def test_link_health_on_a_simulated_hat_with_a_dropped_link():
     assert st.link.battery_mv == 0  # the virtual hat reports no battery measurement
     assert any(x.state == "stale" for x in states)  # during the drop
     assert math.isfinite(st.t_s) and st.t_s > 7.0
+
+
+def test_the_example_in_docs_live_view_prints_what_the_page_says():
+    import re
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    doc = (Path(__file__).resolve().parents[2] / "docs" / "live-view.md").read_text(encoding="utf-8")
+    m = re.search(r"```python\n(.*?)```\n\n```text\n(.*?)```", doc, re.S)
+    assert m, "docs/live-view.md lost its example"
+    r = subprocess.run([sys.executable, "-c", m.group(1)], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout == m.group(2)

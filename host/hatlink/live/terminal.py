@@ -112,13 +112,19 @@ def tilt_scale(a: AxisView, width: int = SCALE_W) -> Text:
     return t
 
 
+def _deg(v: float) -> float:
+    """``v`` rounded to 0.1°, without a "-0.0"."""
+    r = round(v, 1)
+    return r if r != 0.0 else 0.0
+
+
 def _tilt_words(a: AxisView) -> Text:
     """The tilt in degrees and what it does now."""
     t = Text()
     if a.deviation_deg is None:
         t.append("no valid sample", "bold")
         return t
-    t.append(f"{a.deviation_deg:+6.1f}°", "bold")
+    t.append(f"{_deg(a.deviation_deg):+6.1f}°", "bold")
     label = a.label_now
     side = a.tilt_pos if a.deviation_deg >= 0 else a.tilt_neg
     if a.drive == 0.0:
@@ -225,7 +231,7 @@ def _header(s: LiveState) -> Text:
     t.append(f"  ·  robot {s.robot}")
     if not s.moves_robot:
         t.append(" (moves nothing)", "bold")
-    t.append(f"  ·  t {s.t_s:7.1f} s")
+    t.append(f"  ·  t {s.t_s:.1f} s")
     return t
 
 
