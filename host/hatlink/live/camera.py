@@ -104,7 +104,9 @@ class CameraSource:
         """Stop receiving (idempotent)."""
         raise NotImplementedError
 
-    def _deliver(self, data: bytes) -> None:
+    def deliver(self, data: bytes) -> None:
+        """Pass on one received image (JPEG or PNG bytes; anything else is dropped with a warning):
+        what a source calls for each image, on its own thread."""
         mime = image_type(data)
         if mime is None:
             if not self._warned_format:
@@ -183,7 +185,7 @@ class Ros2Camera(CameraSource):
     def _on_msg(self, msg: Any) -> None:
         # msg.data is an array.array of bytes (rosidl's uint8[]); copy it out once
         data = msg.data.tobytes() if hasattr(msg.data, "tobytes") else bytes(msg.data)
-        self._deliver(data)
+        self.deliver(data)
 
     def close(self) -> None:
         ros, self._ros = self._ros, None
@@ -242,7 +244,7 @@ class OpenCvCamera(CameraSource):
             warned = False
             ok, buf = cv2.imencode(".jpg", img, params)
             if ok:
-                self._deliver(buf.tobytes())
+                self.deliver(buf.tobytes())
             self._stop.wait(max(0.0, period - (time.monotonic() - t0)))
 
     def close(self) -> None:

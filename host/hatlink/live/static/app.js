@@ -158,7 +158,8 @@ function drawCamera(now) {
   $("camera-stale").hidden = !stale;
   $("camera-stale").textContent = view.images === 0 ? "CAMERA: NO IMAGE YET"
     : `CAMERA STALE: no image for ${age.toFixed(1)} s`;
-  $("camera-status").textContent = `camera ${view.camera.source}: ${view.images} images` + (stale ? " (stale)" : " (live)");
+  $("camera-status").textContent = `camera: ${view.images} images` + (stale ? " (stale)" : " (live)");
+  $("camera-status").title = view.camera.source;
   document.body.dataset.cameraStale = stale ? "1" : "0";
   const img = $("camera-img");
   img.style.transform = view.camera.rotate_deg ? `rotate(${view.camera.rotate_deg}deg)` : "";
