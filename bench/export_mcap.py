@@ -12,7 +12,8 @@ documented assumption (start 1 s in, each shake selects the next mode).
 Then times :func:`hatlink.ros2.mcap_export.export_capture` R times (default
 3; wall time and CPU time of this process, best of R) and prints the
 capture's frames and records, the messages written, the MCAP file's size and
-the time per record.  ``--capture FILE`` exports that capture instead of
+the time per record, then the peak of Python allocations during one more
+(untimed) export.  ``--capture FILE`` exports that capture instead of
 recording one.  Needs the ``ros2`` extra.
 """
 
@@ -22,6 +23,7 @@ import argparse
 import math
 import sys
 import tempfile
+import tracemalloc
 import time
 from pathlib import Path
 
@@ -81,6 +83,10 @@ def main() -> int:
             best_wall = min(best_wall, time.perf_counter() - w0)
             best_cpu = min(best_cpu, time.process_time() - c0)
         assert res is not None
+        tracemalloc.start()  # one more run, untimed: the peak of Python allocations
+        export_capture(cap, folder / "traced.mcap")
+        peak = tracemalloc.get_traced_memory()[1]
+        tracemalloc.stop()
         size = res.path.stat().st_size
         print(
             f"{frames} frames, {records} records -> {res.messages} messages "
@@ -90,7 +96,7 @@ def main() -> int:
         print(
             f"export: best of {a.repeat}: {best_wall:.2f} s wall, {best_cpu:.2f} s CPU; "
             f"{1e6 * best_wall / records:.0f} us per record; "
-            f"{frames / 20 / best_wall:.0f} x real time"
+            f"{frames / 20 / best_wall:.0f} x real time; peak Python memory {peak / 1e6:.1f} MB"
         )
     return 0
 
