@@ -100,6 +100,16 @@ def test_stale_data_shows_as_stale():
     assert "█" not in line_with(out, "base_translate", "m/s")
 
 
+def test_a_tilt_while_not_active_never_reads_as_motion():
+    s, obs = started("drive")
+    feed(s, 2.0, 2.5, roll=-60.0)
+    assert "tilt left → turn left FULL" in text_of(render(obs.latest))
+    s.advance(3.5)  # stale: the last sample is still a tilt, the robot is held still
+    out = flat(text_of(render(obs.latest)))
+    assert "tilt left: would be turn left full speed; stale, nothing moves" in out
+    assert "→ turn left" not in out
+
+
 def test_a_view_whose_snapshots_stopped_coming_says_so():
     s, obs = started("drive")
     now = [obs.latest.wall_s + 0.2]
@@ -183,6 +193,17 @@ def test_monitor_command_runs_a_sim_to_its_end():
     assert "0 gate interventions" in err
     # the final view: the session ended (the source stopped), so the data is stale
     assert "⚠ STALE" in err and "GATE ✓ 0 interventions" in err
+
+
+def test_monitor_command_runs_on_a_replay(tmp_path):
+    cap = tmp_path / "s.hcap"
+    r = hatlink("record", "sim:blanket?speed=max&duration=6", "-o", str(cap))
+    assert r.returncode == 0, r.stderr
+    r = hatlink("monitor", f"replay:{cap}?speed=max", "--switch", "cycle")
+    assert r.returncode == 0, r.stderr
+    err = flat(r.stderr)
+    assert f"hatlink replay:{cap}?speed=max" in err and "(CyclingOperator) shake your head: next mode" in err
+    assert "LINK closed" in err and "frames 120 lost 0" in err
 
 
 def test_monitor_and_teleop_monitor_help():

@@ -118,8 +118,9 @@ def _deg(v: float) -> float:
     return r if r != 0.0 else 0.0
 
 
-def _tilt_words(a: AxisView) -> Text:
-    """The tilt in degrees and what it does now."""
+def _tilt_words(a: AxisView, state: str = "active") -> Text:
+    """The tilt in degrees and what it does now (in a state other than ``active``:
+    what it would do, and that nothing moves)."""
     t = Text()
     if a.deviation_deg is None:
         t.append("no valid sample", "bold")
@@ -131,6 +132,9 @@ def _tilt_words(a: AxisView) -> Text:
         t.append("  in the dead zone: still", "dim")
     elif label is None:
         t.append(f"  {side}: does nothing in this mode", "dim")
+    elif state != "active":
+        share = "full speed" if abs(a.drive) >= 1.0 else f"{abs(a.drive) * 100:.0f} %"
+        t.append(f"  {side}: would be {label} {share}; {state}, nothing moves", "dim")
     else:
         full = abs(a.drive) >= 1.0
         t.append(f"  {side} → ", "")
@@ -152,8 +156,9 @@ class _AxisBlock:
     """One axis in three lines: what each side does, the scale with the tilt in words,
     the band.  The scale is as wide as the space allows (``SCALE_W`` to 61 characters)."""
 
-    def __init__(self, a: AxisView) -> None:
+    def __init__(self, a: AxisView, state: str) -> None:
         self.a = a
+        self.state = state
 
     def __rich_console__(self, console: "Console", options: "ConsoleOptions") -> "RenderResult":
         a = self.a
@@ -174,10 +179,10 @@ class _AxisBlock:
         line2.add_column(width=name_w + w, no_wrap=True)
         if stacked:
             line2.add_row(Text(pad) + tilt_scale(a, w))
-            line2.add_row(Text(pad) + _tilt_words(a))
+            line2.add_row(Text(pad) + _tilt_words(a, self.state))
         else:
             line2.add_column(ratio=1)
-            line2.add_row(Text(pad) + tilt_scale(a, w), _tilt_words(a))
+            line2.add_row(Text(pad) + tilt_scale(a, w), _tilt_words(a, self.state))
         band = f"dead zone {_pair(a.dead_neg, a.dead_pos)}, full speed from {_pair(a.sat_neg, a.sat_pos)}"
         if a.comfort_pos is not None or a.comfort_neg is not None:
             band += f", your limits {_pair(a.comfort_neg, a.comfort_pos)}"
@@ -325,8 +330,8 @@ def render(s: LiveState | None, *, snapshot_age_s: float | None = None) -> Rende
         parts.append(Text("not calibrated yet: angles are shown from 0°, not from your zero", "yellow"))
     parts += [
         Text(""),
-        _AxisBlock(s.pitch),
-        _AxisBlock(s.roll),
+        _AxisBlock(s.pitch, s.state),
+        _AxisBlock(s.roll, s.state),
         Text(LEGEND, "dim"),
         Text(""),
         Text("COMMANDED (what the robot was given, after the safety gate)", "dim"),
