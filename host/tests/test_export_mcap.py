@@ -351,6 +351,14 @@ def test_cli_bad_input_is_a_clear_error(demo, tmp_path, capsys):
     with pytest.raises(CaptureError, match="no orientation frames"):
         export_capture(empty, tmp_path / "e.mcap")
     assert list(tmp_path.glob("e.mcap*")) == [] and not list(tmp_path.glob(".e.mcap*"))
+    # times before 1970 cannot be MCAP log times: an error, not a traceback from the writer
+    early = tmp_path / "early.hcap"
+    with capture.CaptureWriter(early, capture.CaptureHeader(url="ble:HAT-1", transport="ble", device={})) as w:
+        w.write_event(-5.0, "connected", device={})
+        w.write(-4.9, encode(Frame(0, 1000, 16384, 0, 0, 0, 0xFF, 0)))
+    with pytest.raises(CaptureError, match="before 1970"):
+        export_capture(early, tmp_path / "early.mcap")
+    assert not list(tmp_path.glob("*early.mcap*"))
 
 
 def test_a_truncated_capture_exports_what_came_before(demo, tmp_path, capsys):

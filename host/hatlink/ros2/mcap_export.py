@@ -166,6 +166,8 @@ class McapObserver(SessionObserver):
     def write(self, topic: str, msg: Any, t_unix_s: float) -> None:
         """One message on ``topic`` at host time ``t_unix_s`` (s), CDR-serialised."""
         ns = _ns(t_unix_s)
+        if ns < 0:  # MCAP times are unsigned
+            raise CaptureError(f"a host time of {t_unix_s!r} s is before 1970: the capture's times are not Unix times")
         self._seq[topic] += 1
         self.writer.add_message(
             self._channels[topic], log_time=ns, data=serialize_message(msg), publish_time=ns, sequence=self._seq[topic]
