@@ -55,7 +55,7 @@ def main() -> None:
     ctx.init([], domain_id=a.domain_id)
     node = rclpy.create_node("stretch_driver_stand_in", context=ctx)
     reliable = QoSProfile(depth=a.depth, reliability=ReliabilityPolicy.RELIABLE)
-    latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    latched = QoSProfile(depth=a.depth, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
     # stretch_driver's own subscription: create_subscription(Twist, "cmd_vel", cb, 1), i.e. reliable depth 1
     node.create_subscription(
         Twist, "/stretch/cmd_vel",

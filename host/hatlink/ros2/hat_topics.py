@@ -53,18 +53,22 @@ class HatTopics(SessionObserver):
 
     ``ros``: the (shared) node; :meth:`open` opens it.  ``frame_id``: the Imu
     messages' frame.  ``depth``: the keep-last depth of the Imu and
-    diagnostics topics (10: a viewer that falls behind gets the newest).
+    diagnostics topics (10: a viewer that falls behind gets the newest);
+    ``state_depth``: that of mode and state (1: a late subscriber gets the
+    current value only; a recorder that must see every change of a session
+    replayed at full speed wants more).
     Reliable QoS throughout: best-effort subscribers (rviz's sensor default)
     match a reliable publisher, the reverse would not.
     """
 
-    def __init__(self, ros: "RosNode", *, frame_id: str | None = None, depth: int = 10,
+    def __init__(self, ros: "RosNode", *, frame_id: str | None = None, depth: int = 10, state_depth: int = 1,
                  diagnostics_period_s: float = DIAGNOSTICS_PERIOD_S) -> None:
         from . import messages
 
         self.ros = ros
         self.frame_id = frame_id or messages.HAT_FRAME_ID
         self.depth = depth
+        self.state_depth = state_depth
         self.diagnostics_period_s = diagnostics_period_s
         self.session: "Session | None" = None
         self._pubs: dict[str, Any] = {}
@@ -93,8 +97,8 @@ class HatTopics(SessionObserver):
         node = self.ros.node
         self._pubs = {
             m.IMU: node.create_publisher(Imu, m.IMU, _qos(self.depth, False)),
-            m.MODE: node.create_publisher(String, m.MODE, _qos(1, True)),
-            m.STATE: node.create_publisher(String, m.STATE, _qos(1, True)),
+            m.MODE: node.create_publisher(String, m.MODE, _qos(self.state_depth, True)),
+            m.STATE: node.create_publisher(String, m.STATE, _qos(self.state_depth, True)),
             m.DIAGNOSTICS: node.create_publisher(DiagnosticArray, m.DIAGNOSTICS, _qos(self.depth, False)),
         }
         return self

@@ -186,7 +186,8 @@ def diagnostics_msg(
     (0 means the hat does not measure it); ``calib``: BNO055 levels
     (system, gyro, accel, mag), each 0..3; ``interventions``: commands with
     motion that the gate had to zero (any is a bug: ERROR); ``by_reason``:
-    the gate's count of zeroed commands per reason; ``blocked``: why the
+    those interventions per reason (``SafetyGate.by_reason``, as values
+    ``zeroed_<reason>``); ``blocked``: why the
     latest command was held at zero (None: it passed).
     """
     arr = DiagnosticArray(header=_header(t_unix_s, ""))
