@@ -215,6 +215,33 @@ def test_schemas_are_complete_ros2msg_definitions(demo):
     assert "MSG: std_msgs/MultiArrayDimension" in schemas[FRAMES].data.decode()
 
 
+def test_foxglove_s_own_parser_reads_every_message(demo):
+    """mcap_ros2 (Foxglove's Python ROS 2 support) parses each schema's ros2msg text itself
+    and decodes the CDR without rclpy: every message decodes, to the same values."""
+    from mcap_ros2.decoder import DecoderFactory
+
+    _, _, res, (topics, _, _, _) = demo
+    got: dict[str, list] = {t: [] for t in TOPICS}
+    with open(res.path, "rb") as f:
+        for _, ch, msg, dec in make_reader(f, decoder_factories=[DecoderFactory()]).iter_decoded_messages():
+            got[ch.topic].append((msg.log_time, dec))
+    assert {t: len(v) for t, v in got.items()} == {t: len(v) for t, v in topics.items()}
+    assert sum(len(v) for v in got.values()) == res.messages
+    for (t, fox), (t2, _, ros) in zip(got[m.IMU], topics[m.IMU]):
+        assert t == t2
+        assert (fox.orientation.w, fox.orientation.x, fox.orientation.y, fox.orientation.z) == (
+            ros.orientation.w, ros.orientation.x, ros.orientation.y, ros.orientation.z)
+        assert fox.header.stamp.nanosec == ros.header.stamp.nanosec and fox.header.frame_id == ros.header.frame_id
+    assert [d.linear.x for _, d in got[CMD_VEL]] == [r.linear.x for _, _, r in topics[CMD_VEL]]
+    assert [list(d.velocity) for _, d in got[JOINT_VELOCITIES]] == [list(r.velocity) for _, _, r in topics[JOINT_VELOCITIES]]
+    assert [bytes(d.data) for _, d in got[FRAMES]] == [bytes(r.data) for _, _, r in topics[FRAMES]]
+    assert [d.data for _, d in got[EVENTS]] == [r.data for _, _, r in topics[EVENTS]]
+    fox_diag = got[m.DIAGNOSTICS][-1][1]
+    ros_diag = topics[m.DIAGNOSTICS][-1][2]
+    assert [(s.name, s.level, [(kv.key, kv.value) for kv in s.values]) for s in fox_diag.status] == [
+        (s.name, ord(s.level), [(kv.key, kv.value) for kv in s.values]) for s in ros_diag.status]
+
+
 def test_profile_option_changes_the_commands(demo, tmp_path):
     _, cap, _, _ = demo
     res = export_capture(cap, tmp_path / "study.mcap", profile="study")
