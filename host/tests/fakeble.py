@@ -107,6 +107,24 @@ Connection life on BlueZ (bleak 3.1 ``backends/bluezdbus/client.py``,
   ``InterfacesRemoved`` and no ``Connected=False``: bleak's client stays
   "connected" while nothing arrives.  The kernel drops the LE link when the
   daemon's ATT socket closes, so the hat advertises again.
+* A clean bluetoothd restart (``FakeRadio.bluetoothd_restart(down_s)``,
+  ``systemctl restart bluetooth``; BlueZ 5.64 ``src/adapter.c``
+  ``adapter_shutdown`` powers every adapter off, then ``adapter_remove`` →
+  ``device_remove`` unregisters the objects): the controller's power-off ends
+  every LE link, and ``gdbus/object.c`` ``remove_interface`` flushes the
+  pending ``PropertiesChanged`` (``Connected`` False) before it sends
+  ``InterfacesRemoved`` for each device (with its GATT objects) and the
+  adapter.  bleak 3.1 ``manager.py`` ``_parse_msg``: ``Connected`` False
+  reaches the client's device watcher (``_on_disconnected``: the disconnected
+  callback, the bus kept until ``disconnect()``); ``InterfacesRemoved`` drops
+  the cached properties and the adapter from ``_adapters`` (it does not call
+  the client).  Until the daemon is back there is no adapter:
+  ``get_default_adapter`` raises ``BleakBluetoothNotAvailableError`` "No
+  Bluetooth adapters found." for a scan and for the adapter listing, and a
+  connect finds no device object (``BleakDeviceNotFoundError``).  After
+  ``down_s`` the new daemon registers the adapter again, reloads the bonds
+  from ``/var/lib/bluetooth`` and powers on; the hats advertise again (their
+  side saw the link drop).  ``bluetoothd_restarts`` counts restarts.
 * The hat's program starts when a central connects, not when it subscribes:
   MicroPython's ``gatts_notify`` sends whether or not the CCCD was written,
   and bleak drops values that arrive before ``start_notify``
@@ -261,6 +279,8 @@ class FakeRadio:
         self.stale_cache: dict[str, str] = {}
         self.open_buses = 0  # client D-Bus connections not yet released
         self.connect_calls = 0
+        self.daemon_up = True  # bluetoothd is running (False during bluetoothd_restart)
+        self.bluetoothd_restarts = 0
 
     def kill_process(self) -> None:
         """The process that owns every client dies without disconnecting:
@@ -288,6 +308,33 @@ class FakeRadio:
             if not isinstance(c, HeldLink):
                 c.encrypted = False
                 c.notify_callbacks.clear()  # bleak still says connected
+
+    def bluetoothd_restart(self, down_s: float = 1.0) -> None:
+        """A clean restart of bluetoothd (see the module docstring): links
+        drop with ``Connected`` False, the objects are removed, and for
+        ``down_s`` seconds there is no adapter."""
+        self.bluetoothd_restarts += 1
+        self.daemon_up = False
+        for p in self.peripherals:
+            c = p.client
+            if c is None:
+                continue
+            p.client = None
+            if p._task is not None:
+                p._task.cancel()
+                p._task = None
+            if not isinstance(c, HeldLink):
+                c.lose()  # Connected=False first (flushed before InterfacesRemoved)
+        asyncio.get_running_loop().call_later(down_s, self._daemon_back)
+
+    def _daemon_back(self) -> None:
+        self.daemon_up = True  # adapter registered again, bonds reloaded, powered
+
+    def _no_daemon_error(self) -> BleakBluetoothNotAvailableError:
+        # bleak 3.1 manager.get_default_adapter once InterfacesRemoved took the adapter
+        return BleakBluetoothNotAvailableError(
+            "No Bluetooth adapters found.", BleakBluetoothNotAvailableReason.NO_BLUETOOTH
+        )
 
     def add(self, address: str, name: str | None, **kw: Any) -> FakePeripheral:
         p = FakePeripheral(address.upper(), name, **kw)
@@ -322,6 +369,8 @@ class FakeRadio:
                     raise BleakBluetoothNotAvailableError(
                         "No Bluetooth adapters found.", BleakBluetoothNotAvailableReason.NO_BLUETOOTH
                     )
+                if not radio.daemon_up:
+                    raise radio._no_daemon_error()
                 if not radio.powered:  # BlueZ src/adapter.c start_discovery: btd_error_not_ready
                     raise BleakDBusError("org.bluez.Error.NotReady", ["Resource Not Ready"])
                 if radio.scan_errors:
@@ -332,7 +381,7 @@ class FakeRadio:
 
             async def _advertise(self) -> None:
                 while True:
-                    for p in list(radio.peripherals):
+                    for p in list(radio.peripherals) if radio.daemon_up else ():
                         if not p.advertising or p.connected:
                             continue
                         adv = AdvertisementData(
@@ -397,6 +446,8 @@ class FakeRadio:
                 if self._bus_open:
                     raise BleakError("Client is already connected")
                 radio.connect_calls += 1
+                if not radio.daemon_up:  # no Device1 object until the new daemon has it
+                    raise BleakDeviceNotFoundError(self.address, f"Device with address {self.address} was not found.")
                 p = radio.find(self.address)
                 held = p is not None and isinstance(p.client, HeldLink)
                 if p is None or (not held and (not p.advertising or p.connected)):
@@ -654,6 +705,8 @@ class FakeRadio:
         class FakeAdapter(BaseBleakAdapter):
             @classmethod
             async def get(cls, **kwargs: Any) -> "FakeAdapter":
+                if not radio.daemon_up:
+                    raise radio._no_daemon_error()
                 if not radio.available:
                     raise BleakBluetoothNotAvailableError(
                         "No Bluetooth adapters found.", BleakBluetoothNotAvailableReason.NO_BLUETOOTH

@@ -285,6 +285,90 @@ def test_a_bluetoothd_crash_is_caught_by_the_stall_watchdog_and_reconnected():
     asyncio.run(main_())
 
 
+def _tilting_hat(pitch_after_s: float = 0.7, pitch_deg: float = 30.0, period_s: float = 0.01):
+    """A fake-hat program at 100 Hz: a neutral head, then (pitch_after_s after
+    its first connection) the head tilted forward; the hat's clock and sequence
+    keep counting across reconnects, as the firmware's do."""
+    from hatlink.orientation import euler_to_quat
+    from hatlink.protocol import Frame, encode
+
+    state = {"seq": 0, "t0": None}
+
+    def frame(pitch: float) -> bytes:
+        q = euler_to_quat(0.0, pitch, 0.0)
+        w, x, y, z = (int(round(v * 16384)) for v in q)
+        ms = int((time.monotonic() - state["t0"]) * 1000) % (1 << 24)
+        seq = state["seq"] = (state["seq"] + 1) % 65536
+        return encode(Frame(seq, ms, w, x, y, z, 0xFF, 0))
+
+    async def program(p):
+        if state["t0"] is None:
+            state["t0"] = time.monotonic()
+        while True:
+            tilted = time.monotonic() - state["t0"] >= pitch_after_s
+            p.notify(frame(pitch_deg if tilted else 0.0))
+            await asyncio.sleep(period_s)
+
+    return program
+
+
+def test_a_clean_bluetoothd_restart_is_a_lost_link_the_robot_stops_and_it_reconnects():
+    # systemctl restart bluetooth: Connected=False, then InterfacesRemoved for
+    # the device and the adapter; for a second there is no adapter at all.
+    from hatlink.teleop import Teleop
+
+    async def main_():
+        radio = FakeRadio()
+        p = radio.add(ADDR_A, HAT)
+        await pair_with(radio, p)
+        p.program = _tilting_hat()
+        tele = Teleop()
+        ticks: list[tuple[float, bool, str]] = []
+        async with hatlink.aopen(f"ble:{HAT}", **fast(radio)) as hat:
+            async def feed():
+                async for f in hat:
+                    tele.update_frame(f, time.monotonic())
+
+            async def robot():  # the robot's 10 Hz command loop
+                while True:
+                    c = tele.tick(time.monotonic())
+                    ticks.append((time.monotonic(), c.moving, c.state))
+                    await asyncio.sleep(0.1)
+
+            tasks = [asyncio.create_task(feed()), asyncio.create_task(robot())]
+            try:
+                await asyncio.sleep(0.4)
+                tele.start(time.monotonic())  # calibrated on the neutral head
+                assert await _until(lambda: ticks and ticks[-1][1], 2.0)  # tilted: the base drives
+                t_restart = time.monotonic()
+                radio.bluetoothd_restart(down_s=1.0)
+                # reported at once by the disconnect (Connected=False), not by the 1 s watchdog
+                assert await _until(lambda: hat.stats.losses == 1, 0.5)
+                assert time.monotonic() - t_restart < 0.3
+                await asyncio.sleep(0.8)  # bluetoothd still down
+                assert hat.state != "closed" and hat.stats.connect_failures >= 1  # still trying
+                assert not p.connected and radio.bluetoothd_restarts == 1
+                assert await _until(lambda: hat.state == "connected" and hat.stats.connects == 2, 3.0)
+                t_back = time.monotonic()
+                assert t_back - t_restart >= 1.0  # not before the daemon was back
+                assert await _until(lambda: len(ticks) > 0 and ticks[-1][0] > t_back + 0.2, 2.0)
+            finally:
+                for t in tasks:
+                    t.cancel()
+                await asyncio.gather(*tasks, return_exceptions=True)
+        stale = tele.profile.stale_s
+        # from one stale period (plus a tick) after the restart until the link
+        # was back, every command the robot got was a stop
+        outage = [(t, m, st) for t, m, st in ticks if t_restart + stale + 0.1 <= t <= t_back]
+        assert len(outage) >= 7, outage
+        assert not any(m for _, m, _ in outage), outage
+        assert all(st == "stale" for _, _, st in outage), outage
+        assert any(m for t, m, _ in ticks if t < t_restart)  # it was moving before
+        assert radio.open_buses == 0
+
+    asyncio.run(main_())
+
+
 def test_the_watchdog_can_be_switched_off_and_a_quiet_hat_is_not_dropped_under_it():
     async def main_():
         radio = FakeRadio()
