@@ -10,7 +10,8 @@ given (and serves a refusing one, ``/refusing/switch_to_navigation_mode``), and 
 line; ``{"ready": true}`` first, once every subscription and service exists.
 
 Run: ``python ros2_stand_in.py --domain-id N [--depth D] [--refuse]
-[--no-services]``.  The discovery range is LOCALHOST (set before rclpy starts).
+[--no-services] [--range R]``.  The discovery range is LOCALHOST unless ``--range`` says
+otherwise (set before rclpy starts).
 It ends on EOF on stdin (the test closing the pipe) or SIGTERM.
 """
 
@@ -31,8 +32,9 @@ def main() -> None:
     ap.add_argument("--refuse", action="store_true", help="answer navigation mode with success=False")
     ap.add_argument("--no-services", action="store_true", help="serve no services (stretch_driver absent)")
     ap.add_argument("--service-delay", type=float, default=0.0, help="seconds before each service answers")
+    ap.add_argument("--range", default="LOCALHOST", help="ROS_AUTOMATIC_DISCOVERY_RANGE (default: LOCALHOST)")
     a = ap.parse_args()
-    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = a.range
     os.environ.pop("ROS_LOCALHOST_ONLY", None)
 
     import rclpy
@@ -65,7 +67,8 @@ def main() -> None:
     node.create_subscription(
         JointState, "/hatlink/joint_velocities",
         lambda m: emit({"topic": "joints", "name": list(m.name), "velocity": list(m.velocity),
-                        "position": list(m.position), "stamp": m.header.stamp.sec + m.header.stamp.nanosec * 1e-9}),
+                        "position": list(m.position), "stamp": m.header.stamp.sec + m.header.stamp.nanosec * 1e-9,
+                        "got": time.time()}),
         reliable)
     node.create_subscription(
         Imu, "/hatlink/imu",

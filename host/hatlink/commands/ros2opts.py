@@ -71,7 +71,7 @@ class RosSetup:
 
 
 def _given(args: argparse.Namespace) -> list[str]:
-    defaults = {"ros_domain_id": None, "ros_range": "localhost", "ros_peer": [],
+    defaults: dict[str, Any] = {"ros_domain_id": None, "ros_range": "localhost", "ros_peer": [],
                 "ros_cmd_vel": "/stretch/cmd_vel", "ros_joint_topic": "/hatlink/joint_velocities",
                 "ros_navigation_service": "/switch_to_navigation_mode", "ros_stop_service": "/stop_the_robot",
                 "ros_service_timeout": 5.0}
@@ -80,8 +80,8 @@ def _given(args: argparse.Namespace) -> list[str]:
 
 def ros2_from_args(args: argparse.Namespace) -> RosSetup | None:
     """The ROS 2 set-up asked for by ``args`` (None when neither ``--robot ros2`` nor ``--ros-topics``)."""
-    want_robot = args.robot == "ros2"
-    if not (want_robot or args.ros_topics):
+    want_robot = getattr(args, "robot", None) == "ros2"
+    if not (want_robot or getattr(args, "ros_topics", False)):
         given = _given(args)
         if given:
             raise ConfigError(f"{', '.join(given)} need --robot ros2 or --ros-topics")
