@@ -399,6 +399,7 @@ def test_only_the_page_files_are_served():
             with pytest.raises(urllib.error.HTTPError) as e:
                 urllib.request.urlopen(web.url + path, timeout=5)
             assert e.value.code == 404, path
+            e.value.close()
 
 
 # -- the commands ----------------------------------------------------------------------------

@@ -7,9 +7,10 @@ encoding, camera images) can block or slow the session's loop.  The session
 side only calls :meth:`WebView.publish` with each new
 :class:`~hatlink.live.state.LiveState` (what
 :class:`~hatlink.live.state.LiveStateObserver` makes, the same object the
-terminal view reads): that stores one reference and wakes the server loop.
-Each browser gets the newest state when it is ready for one; older ones are
-dropped, never queued.  Camera images (:mod:`hatlink.live.camera`) go the
+terminal view reads): that stores one reference, nothing more.  The
+server's thread looks for a new state every :data:`POLL_S` (20 ms) and
+offers it to each browser, which gets the newest state when it is ready for
+one; older ones are dropped, never queued.  Camera images (:mod:`hatlink.live.camera`) go the
 same way, as binary WebSocket messages.
 
 Messages to the page (text, JSON): ``{"type": "hello", "camera": {...}|null}``
@@ -50,6 +51,9 @@ __all__ = ["DEFAULT_PORT", "LOCAL_HOSTS", "WebView", "require_websockets"]
 
 #: ``--web`` without a port.
 DEFAULT_PORT = 8765
+#: How often the server's thread looks for a new state (s): faster than the hat's
+#: 20 Hz, and it keeps the session's side down to storing a reference (bench/web_view.py).
+POLL_S = 0.02
 #: Bind addresses that only this computer can reach (no warning).
 LOCAL_HOSTS = ("127.0.0.1", "localhost", "::1")
 WEB_HINT = "pip install 'hatlink[web]' (or pip install -e '.[web]' in a checkout)"
@@ -121,7 +125,7 @@ class WebView:
         self._clients: set[_Client] = set()
         self._newest_state: "LiveState | None" = None
         self._newest_image: "CameraImage | None" = None
-        self._state_due = False
+        self._pushed_state: "LiveState | None" = None
         self._image_due = False
         self._state_text: str | None = None
         #: the address the server is bound to (None until :meth:`start`)
@@ -195,6 +199,8 @@ class WebView:
                 pass
         if th is not None:
             th.join(timeout=5.0)
+            if th.is_alive():
+                log.warning("the web view's server did not stop within 5 s; it ends with the program")
         self._thread = None
 
     def __enter__(self) -> "WebView":
@@ -218,12 +224,13 @@ class WebView:
         return live
 
     def publish(self, state: "LiveState") -> None:
-        """Offer ``state`` to every page (any thread; O(1); the newest state wins)."""
+        """Offer ``state`` to every page (any thread; the newest state wins).
+
+        It only stores a reference: no lock, no system call, nothing that waits.
+        The server's thread picks the newest state up every :data:`POLL_S`.
+        """
         self.published += 1
         self._newest_state = state
-        if not self._state_due:
-            self._state_due = True
-            self._wake(self._push_state)
 
     def publish_image(self, image: "CameraImage") -> None:
         """Offer a camera image to every page (any thread; the newest image wins)."""
@@ -235,7 +242,7 @@ class WebView:
     def _wake(self, fn: Any) -> None:
         loop = self._loop
         if loop is None or loop.is_closed():
-            self._state_due = self._image_due = False
+            self._image_due = False
             return
         try:
             loop.call_soon_threadsafe(fn)
@@ -264,12 +271,17 @@ class WebView:
         self._stop = asyncio.Event()
         async with serve(self._handler, self.host, self.port, process_request=self._http,
                          compression=None, max_size=4096, ping_interval=5.0, ping_timeout=10.0,
+                         close_timeout=1.0,  # a page that keeps an HTTP socket open delays close() at most this
                          server_header=None) as server:
             if self.port == 0:
                 self.port = server.sockets[0].getsockname()[1]
             self.bound = server.sockets[0].getsockname()
             self._ready.set()
-            await self._stop.wait()
+            poll = asyncio.get_running_loop().create_task(self._poll_states())
+            try:
+                await self._stop.wait()
+            finally:
+                poll.cancel()
 
     def _camera_json(self) -> str:
         cam = self.camera
@@ -283,11 +295,16 @@ class WebView:
             "rotate_deg": cam.rotate_deg,
         })
 
+    async def _poll_states(self) -> None:
+        while True:
+            await asyncio.sleep(POLL_S)
+            self._push_state()
+
     def _push_state(self) -> None:
-        self._state_due = False
         state = self._newest_state
-        if state is None:
+        if state is None or state is self._pushed_state:
             return
+        self._pushed_state = state
         text = '{"type":"state","state":' + state.to_json() + ',"camera":' + self._camera_json() + "}"
         self._state_text = text
         for c in self._clients:
