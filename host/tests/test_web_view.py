@@ -455,3 +455,15 @@ def test_hatlink_imports_without_the_web_extra():
     out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=60)
     assert out.returncode == 0, out.stderr
     assert "refused: --web needs the websockets package" in out.stdout and "pip install 'hatlink[web]'" in out.stdout
+
+
+def test_the_script_example_in_docs_live_view_runs():
+    doc = (ROOT / "docs" / "live-view.md").read_text(encoding="utf-8")
+    section = doc[doc.index("## Web view"):doc.index("## Camera pane")]
+    m = re.search(r"```python\n(.*?)```", section, re.S)
+    assert m, "the web view section lost its example"
+    code = m.group(1).replace("WebView(8765)", "WebView(0)").replace("speed=1", "speed=max")
+    assert code != m.group(1)
+    r = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert re.fullmatch(r"the live view is at http://127\.0\.0\.1:\d+/\n", r.stdout), r.stdout
