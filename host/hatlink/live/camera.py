@@ -174,7 +174,7 @@ class Ros2Camera(CameraSource):
                                      node_name="hatlink_camera")).open()
             from rclpy.qos import qos_profile_sensor_data
             from sensor_msgs.msg import CompressedImage
-        except Ros2Unavailable as e:
+        except (Ros2Unavailable, ConfigError) as e:  # no rclpy; a bad domain id or range
             raise ConfigError(f"--camera {self.spec}: {e}") from e
         except ImportError as e:  # sensor_msgs without the rest
             raise ConfigError(f"--camera {self.spec} needs sensor_msgs ({e}): pip install -e '.[ros2]'") from e

@@ -351,10 +351,13 @@ class WebView:
             return None
         if path == "/favicon.ico":
             return self._response(204, b"", "text/plain; charset=utf-8")
-        name = "index.html" if path in ("/", "/index.html") else path.removeprefix("/static/")
-        if path != "/" and not path.startswith("/static/") and path != "/index.html":
+        if path in ("/", "/index.html"):
+            name = "index.html"
+        elif path.startswith("/static/"):
+            name = path[len("/static/"):]
+        else:
             name = ""
-        body = self._files.get(name) if "/" not in name else None
+        body = self._files.get(name)  # keys are bare file names: no path reaches outside them
         if body is None:
             return self._response(404, b"not found: the web view is at /\n", "text/plain; charset=utf-8")
         ext = name[name.rfind("."):]
