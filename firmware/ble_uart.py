@@ -414,7 +414,7 @@ class BLEUART:
         refused to start, and advertising that failed to start."""
         if self._redrop:
             self._drop(self._redrop.pop(0))
-        if self.conn is None and not self.advertising and not self._rejecting:
+        if self.conn is None and not self.advertising and not self._rejecting and not self.locked:
             self._adv_retry_in -= 1
             if self._adv_retry_in <= 0:
                 self.advertise()
