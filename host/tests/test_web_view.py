@@ -173,6 +173,10 @@ def test_the_page_reconnects_by_itself_after_a_server_restart(page):
     expect(page.locator("#conn")).to_contain_text("SERVER GONE")
     expect(page.locator("#conn")).to_contain_text("reconnecting")
     expect(page.locator("body")).to_have_attribute("data-stale", "1")
+    # what is still shown is marked as the last known, not as what the robot does now
+    expect(page.locator("body")).to_have_attribute("data-old", "1")
+    expect(page.locator("#state-caption")).to_contain_text("last known")
+    expect(page.locator("#speeds-caption")).to_contain_text("LAST KNOWN SPEEDS")
     time.sleep(1.5)  # a few failed attempts: the backoff grows
     with WebView(port) as web2:
         feed2 = Feed(web2, mode="wrist")
@@ -180,6 +184,8 @@ def test_the_page_reconnects_by_itself_after_a_server_restart(page):
         expect(page.locator("body")).to_have_attribute("data-conn", "live", timeout=8000)
         expect(page.locator("#mode")).to_have_text("wrist")
         expect(page.locator("#label-roll-pos .what")).to_have_text("wrist right")
+        expect(page.locator("body")).to_have_attribute("data-old", "0")
+        expect(page.locator("#state-caption")).to_have_text("STATE")
 
 
 # -- a live session of the virtual hat --------------------------------------------------------
@@ -222,6 +228,8 @@ def test_a_live_sim_session_shows_active_then_stale_while_the_radio_stalls(page)
             expect(page.locator("body")).to_have_attribute("data-stale", "1")
             expect(page.locator("#state")).to_have_attribute("data-state", "stale")
             expect(page.locator("#speeds .bar[data-actuator=base_rotate] .txt")).to_have_text("still")
+            # the server still speaks: this is the present, not a last known state
+            expect(page.locator("body")).to_have_attribute("data-old", "0")
             # and fresh data again after it
             expect(page.locator("body")).to_have_attribute("data-stale", "0", timeout=6000)
             expect(page.locator("#stale")).to_be_hidden()

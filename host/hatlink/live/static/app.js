@@ -130,6 +130,16 @@ function dataStale(st, now) {
 function drawStale(now) {
   const why = dataStale(view.state, now);
   document.body.dataset.stale = why ? "1" : "0";
+  // no update from the server (or none at all): the mode, state and speeds shown are only the last known
+  const quiet = now - view.lastStateAt;
+  const old = view.state !== null && (!view.connected || quiet > NO_UPDATE_S);
+  document.body.dataset.old = old ? "1" : "0";
+  const ago = isFinite(quiet) ? ` ${quiet.toFixed(1)} s ago` : "";
+  $("mode-caption").textContent = old ? `MODE (last known,${ago})` : "MODE";
+  $("state-caption").textContent = old ? `STATE (last known,${ago})` : "STATE";
+  $("speeds-caption").textContent = old
+    ? `LAST KNOWN SPEEDS (${ago.trim()}): what the robot does now is not known here`
+    : "COMMANDED SPEEDS (what the robot was given, after the safety gate)";
   const el = $("stale");
   el.hidden = !why || !view.connected;
   if (why) el.textContent = "⚠ STALE: " + why;
@@ -162,7 +172,17 @@ function drawCamera(now) {
   $("camera-status").title = view.camera.source;
   document.body.dataset.cameraStale = stale ? "1" : "0";
   const img = $("camera-img");
-  img.style.transform = view.camera.rotate_deg ? `rotate(${view.camera.rotate_deg}deg)` : "";
+  const deg = view.camera.rotate_deg || 0;
+  const frame = $("camera-frame");
+  frame.classList.toggle("quarter", deg === 90 || deg === 270);
+  img.style.transform = deg ? `rotate(${deg}deg)` : "";
+  if (deg === 90 || deg === 270) {
+    // turned a quarter: lay the image out in the frame's height by its width, so it fits once turned
+    img.style.width = frame.clientHeight + "px";
+    img.style.height = frame.clientWidth + "px";
+  } else {
+    img.style.width = img.style.height = "";
+  }
 }
 
 function drawConn(now) {
