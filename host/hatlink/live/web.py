@@ -134,6 +134,8 @@ class WebView:
         self.published = 0
         self.sent_states = 0
         self.sent_images = 0
+        if camera is not None:
+            camera.subscribe(self.publish_image)
 
     # -- life cycle ---------------------------------------------------------------
     @property
@@ -178,7 +180,6 @@ class WebView:
                                   "give another port (--web PORT) or stop what uses it") from err
             raise err
         if self.camera is not None:
-            self.camera.subscribe(self.publish_image)
             try:
                 self.camera.start()
             except BaseException:
@@ -296,9 +297,15 @@ class WebView:
         })
 
     async def _poll_states(self) -> None:
+        failed = False
         while True:
             await asyncio.sleep(POLL_S)
-            self._push_state()
+            try:
+                self._push_state()
+            except Exception:  # noqa: BLE001 - the pages show stale; the session goes on
+                if not failed:
+                    log.exception("web view: a state could not be sent; the pages will show it as stale")
+                failed = True
 
     def _push_state(self) -> None:
         state = self._newest_state
