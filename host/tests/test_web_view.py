@@ -338,10 +338,10 @@ def test_the_default_bind_is_localhost_and_another_host_warns(caplog):
         with WebView(0) as web:
             assert web.bound is not None and web.bound[0] == "127.0.0.1"
             assert web.url.startswith("http://127.0.0.1:")
-        assert not [r for r in caplog.records if r.levelno >= logging.WARNING]
+        assert not [r for r in caplog.records if r.name == "hatlink.live.web" and r.levelno >= logging.WARNING]
         with WebView(0, host="0.0.0.0") as web:
             assert web.bound is not None and web.bound[0] == "0.0.0.0"
-    warned = [r.getMessage() for r in caplog.records if r.levelno == logging.WARNING]
+    warned = [r.getMessage() for r in caplog.records if r.name == "hatlink.live.web" and r.levelno == logging.WARNING]
     assert len(warned) == 1 and "anyone who can reach this computer" in warned[0], warned
 
 

@@ -94,7 +94,8 @@ class _Client:
 
     def __init__(self) -> None:
         self.state: str | None = None
-        self.image: bytes | None = None
+        self.image: "CameraImage | None" = None
+        self.image_seq = 0  # the last image sent (each is sent once)
         self.wake = asyncio.Event()
 
 
@@ -324,7 +325,7 @@ class WebView:
         if img is None:
             return
         for c in self._clients:
-            c.image = img.data
+            c.image = img
             c.wake.set()
 
     def _response(self, status: int, body: bytes, content_type: str) -> Any:
@@ -381,14 +382,15 @@ class WebView:
             hello = {"type": "hello", "camera": None if cam is None else {"source": cam.spec, "rotate_deg": cam.rotate_deg}}
             await ws.send(json.dumps(hello))
             client.state = self._state_text
-            client.image = self._newest_image.data if self._newest_image is not None else None
+            client.image = self._newest_image
             client.wake.set()
             while not reader.done():
                 await client.wake.wait()
                 client.wake.clear()
                 image, client.image = client.image, None
-                if image is not None:
-                    await ws.send(image)
+                if image is not None and image.seq != client.image_seq:
+                    client.image_seq = image.seq
+                    await ws.send(image.data)
                     self.sent_images += 1
                 text, client.state = client.state, None
                 if text is not None:
