@@ -125,6 +125,16 @@ if __name__ == "__main__":
 
 # --- for the tests: the stand-in as a child process -------------------------------------------
 
+#: a random domain id per test run (valid: 0..232 on Linux; away from the default 0), so
+#: that the tests neither see nor disturb other ROS traffic; each module adds its own offset
+DOMAIN_BASE = __import__("random").SystemRandom().randint(120, 220)
+
+
+def domain_id(offset: int) -> int:
+    """This test run's domain id for one test module (``offset`` 0..9)."""
+    return DOMAIN_BASE + offset
+
+
 class StandIn:
     """Runs this file in another process and collects what it reports (a list of dicts)."""
 

@@ -9,7 +9,6 @@ so nothing else on the network is seen or disturbed.
 from __future__ import annotations
 
 import math
-import random
 import sys
 from pathlib import Path
 
@@ -23,12 +22,13 @@ try:
 except ImportError:  # a failure, never a skip
     rclpy = None
 
+from ros2_stand_in import domain_id  # noqa: E402
+
 from hatlink import Session
 from hatlink.errors import RobotError
 from hatlink.switching import CyclingOperator
 
-#: one domain id per test run, away from the default 0 (valid: 0..232 on Linux)
-DOMAIN_ID = random.SystemRandom().randint(120, 230)
+DOMAIN_ID = domain_id(0)  # random per run, one per module (ros2_stand_in.py)
 DEPTH = 5000  #: keep-last depth for the tests, so that every command can be compared
 
 # A scripted head, t_s → (pitch, roll) held in phases (the drive profile: pitch + forward, roll - left).
@@ -92,10 +92,19 @@ def make_robot(**kw):
     from hatlink.robots.ros2 import Ros2Robot
     from hatlink.ros2.node import RosNode, RosOptions
 
+    class Matched(Ros2Robot):
+        """The real robot; its open() also waits until the stand-in's subscriptions have matched
+        (so that the first commands are not published before anyone listens: the tests count them all)."""
+
+        def open(self):
+            super().open()
+            assert poll(lambda: self._twist_pub.get_subscription_count() >= 1
+                        and self._joint_pub.get_subscription_count() >= 1, 10.0), "the stand-in never subscribed"
+
     kw.setdefault("depth", DEPTH)
     if kw["depth"] > 100:  # a deep queue is acknowledged only at Fast DDS's heartbeat (~3 s): the test waits itself
         kw.setdefault("ack_timeout_s", 0.05)
-    return Ros2Robot(RosNode(RosOptions(domain_id=DOMAIN_ID)), **kw)
+    return Matched(RosNode(RosOptions(domain_id=DOMAIN_ID)), **kw)
 
 
 def run(stand_in, url, mode="drive", *, on_tick=None, robot=None, raises=None):
@@ -299,13 +308,16 @@ def test_services_can_be_left_out_and_the_default_qos_is_reliable_depth_1_volati
     try:
         node = robot.ros.node
         assert poll(lambda: node.count_subscribers("/stretch/cmd_vel") >= 1, 10.0)
-        (info,) = node.get_publishers_info_by_topic("/stretch/cmd_vel")  # as the graph sees it
-        assert info.topic_type == "geometry_msgs/msg/Twist"
-        q = info.qos_profile
-        assert (q.reliability, q.durability) == (ReliabilityPolicy.RELIABLE, DurabilityPolicy.VOLATILE)
+        # as the graph sees it (an earlier test's publisher may linger in discovery until its lease ends)
+        infos = [i for i in node.get_publishers_info_by_topic("/stretch/cmd_vel") if i.node_name == "hatlink"]
+        assert infos
+        for info in infos:
+            assert info.topic_type == "geometry_msgs/msg/Twist"
+            q = info.qos_profile
+            assert (q.reliability, q.durability) == (ReliabilityPolicy.RELIABLE, DurabilityPolicy.VOLATILE)
         assert robot._twist_pub.qos_profile.depth == 1  # (DDS discovery does not carry the depth)
-        (js,) = node.get_publishers_info_by_topic("/hatlink/joint_velocities")
-        assert js.topic_type == "sensor_msgs/msg/JointState"
+        js = node.get_publishers_info_by_topic("/hatlink/joint_velocities")
+        assert js and {i.topic_type for i in js} == {"sensor_msgs/msg/JointState"}
         robot.stop(0.0)
     finally:
         robot.close()

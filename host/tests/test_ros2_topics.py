@@ -9,7 +9,6 @@ themselves.
 from __future__ import annotations
 
 import os
-import random
 import subprocess
 import sys
 import time
@@ -24,12 +23,14 @@ try:
 except ImportError:  # a failure, never a skip
     rclpy = None
 
+from ros2_stand_in import domain_id  # noqa: E402
+
 from hatlink import Session
 from hatlink.protocol import Frame
 from hatlink.robots.sim import SimStretch
 from hatlink.session import SessionObserver
 
-DOMAIN_ID = random.SystemRandom().randint(120, 230)
+DOMAIN_ID = domain_id(1)  # random per run, one per module (ros2_stand_in.py)
 DEPTH = 5000
 
 
@@ -96,7 +97,7 @@ def blanket_run(stand_in):
     sess.add_observer(probe)
     t0 = time.time()
     try:
-        assert poll(lambda: topics._pubs["/hatlink/imu"].get_subscription_count() >= 1, 10.0)
+        assert poll(lambda: all(p.get_subscription_count() >= 1 for p in topics._pubs.values()), 10.0)
         sess.run()
         t1 = time.time()
         assert stand_in.wait(lambda lines: len([x for x in lines[mark:] if x.get("topic") == "imu"]) >= len(probe.frames), 20.0)
@@ -238,11 +239,14 @@ def hatlink(*args, env=None, timeout=120):
 
 def test_teleop_publishes_the_hat_topics_with_the_sim_robot(stand_in):
     mark = stand_in.mark()
-    r = hatlink("teleop", "sim:blanket?speed=max", "--robot", "sim", "--ros-topics",
+    # in real time for 4 s, so that discovery (up to a few seconds here) is over before the end
+    r = hatlink("teleop", "sim:still?speed=1", "--duration", "4", "--robot", "sim", "--ros-topics",
                 "--ros-domain-id", str(DOMAIN_ID), "--quiet")
     assert r.returncode == 0, r.stderr
     assert stand_in.wait(lambda lines: {"imu", "mode", "state", "diagnostics"} <= {x.get("topic") for x in lines[mark:]}, 10.0)
-    assert [x["data"] for x in stand_in.since(mark, "mode")][:2] == ["drive", "arm"]
+    assert [x["data"] for x in stand_in.since(mark, "mode")] == ["drive"]
+    assert "active" in [x["data"] for x in stand_in.since(mark, "state")]  # the script's start at 2.5 s
+    assert len(stand_in.since(mark, "imu")) > 20
 
 
 def test_teleop_ros2_without_stretch_driver_says_what_to_do():

@@ -171,9 +171,25 @@ class Ros2Robot(Robot):
                     raise RobotError(f"{self.navigation_service} refused: {msg!r}; fix that on the robot "
                                      "(is it homed? run stretch_robot_home.py) and start again")
                 log.info("%s: %s", self.navigation_service, msg)
+                self._wait_for_driver()
         except BaseException:
             self._release()
             raise
+
+    def _wait_for_driver(self) -> None:
+        """After navigation mode: wait (up to the service timeout) for stretch_driver's cmd_vel subscription.
+
+        The driver answered, so it runs; if it does not listen on our topic (launched
+        without the remapping to /stretch/cmd_vel, say), nothing would move and
+        nothing would say why: a warning says it.
+        """
+        end = time.monotonic() + self.service_timeout_s
+        while self._twist_pub.get_subscription_count() < 1:
+            if time.monotonic() > end:
+                log.warning("nothing subscribes to %s although %s answered: is stretch_driver's cmd_vel remapped "
+                            "elsewhere? (--ros-cmd-vel TOPIC)", self.cmd_vel, self.navigation_service)
+                return
+            time.sleep(0.02)
 
     def _apply(self, velocities: Mapping[str, float], now_s: float, why_zero: str | None) -> None:
         from ..ros2.messages import joint_state_msg, twist_msg
