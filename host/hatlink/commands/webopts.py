@@ -59,6 +59,9 @@ def start_web(args: argparse.Namespace) -> "WebView | None":
     web = WebView(port, host if host is not None else "127.0.0.1", camera=cam).start()
     import sys
 
-    print(f"hatlink: the live view is at {web.url}" + (f" (camera {cam.spec})" if cam is not None else ""),
+    where = web.url
+    if web.host in ("", "0.0.0.0", "::"):
+        where += f" (from a tablet: http://<this computer's address>:{web.port}/)"
+    print(f"hatlink: the live view is at {where}" + (f" (camera {cam.spec})" if cam is not None else ""),
           file=sys.stderr)
     return web

@@ -161,12 +161,6 @@ class WebView:
         """
         if self._thread is not None:
             return self
-        if self.host not in LOCAL_HOSTS:
-            log.warning(
-                "web view on %s:%d: anyone who can reach this computer on that port can watch the head tilt"
-                "%s; use it only on a network you trust (the default, 127.0.0.1, is this computer only)",
-                self.host or "all interfaces", self.port, " and the robot's camera" if self.camera else "",
-            )
         self._ready.clear()
         self._error = None
         self._thread = threading.Thread(target=self._run, name="hatlink-web", daemon=True)
@@ -180,6 +174,12 @@ class WebView:
                 raise ConfigError(f"--web: cannot listen on {self.host}:{self.port} ({err.strerror or err}); "
                                   "give another port (--web PORT) or stop what uses it") from err
             raise err
+        if self.host not in LOCAL_HOSTS:
+            log.warning(
+                "web view on %s:%d: anyone who can reach this computer on that port can watch the head tilt"
+                "%s; use it only on a network you trust (the default, 127.0.0.1, is this computer only)",
+                self.host or "all interfaces", self.port, " and the robot's camera" if self.camera else "",
+            )
         if self.camera is not None:
             try:
                 self.camera.start()
