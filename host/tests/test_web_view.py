@@ -28,7 +28,6 @@ import pytest
 
 from hatlink.errors import ConfigError
 from hatlink.live.camera import STRETCH_HEAD_CAMERA, OpenCvCamera, Ros2Camera, open_camera
-from hatlink.live.state import LiveStateObserver
 from hatlink.live.web import WebView
 from hatlink.orientation import euler_to_quat
 from hatlink.protocol import Frame

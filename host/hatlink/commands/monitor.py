@@ -56,6 +56,7 @@ def teleop_args(args: argparse.Namespace) -> argparse.Namespace:
     ns.robot = "sim"
     ns.monitor = True
     ns.quiet = False
+    ns.prog_name = "hatlink monitor"
     return ns
 
 

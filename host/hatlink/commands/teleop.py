@@ -173,7 +173,8 @@ def run(args: argparse.Namespace) -> int:
            "gesture": "a large head shake starts or pauses, a small one: the next mode",
            "speech": 'shake, then say "start" or "switch to drive|arm|wrist|gripper"; "stop" at any time',
            "script": "the motion's script decides", "cycle": "start 1.5 s in, each shake: the next mode"}[switch]
-    print(f"hatlink teleop: {args.source} → {args.robot} ({switch}: {how}); Ctrl-C stops", file=sys.stderr)
+    name = getattr(args, "prog_name", "hatlink teleop")  # hatlink monitor runs this too
+    print(f"{name}: {args.source} → {args.robot} ({switch}: {how}); Ctrl-C stops", file=sys.stderr)
     if keys is not None:
         keys.start()
     if listener is not None:
@@ -210,7 +211,8 @@ def run(args: argparse.Namespace) -> int:
             ros.close()
         if tty and not args.quiet and not args.monitor:
             print(file=sys.stderr)
-    print(f"hatlink teleop: stopped ({ended}); the robot was told to stop. "
+    told = "no real robot moved" if name == "hatlink monitor" else "the robot was told to stop"
+    print(f"{name}: stopped ({ended}); {told}. "
           f"{session.gate.interventions} gate interventions, {len(session.mode_switches)} mode switches"
           + (f"; capture {args.record}" if args.record else ""), file=sys.stderr)
     if isinstance(robot, SimStretch):

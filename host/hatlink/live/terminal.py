@@ -395,6 +395,8 @@ class LiveMonitor:
     def stop(self) -> None:
         """Draw the final view and stop redrawing."""
         self.live.stop()
+        if not self.console.is_terminal:
+            self.console.line()  # a file or pipe gets the final view, then a line end before what follows
 
     def __enter__(self) -> "LiveMonitor":
         return self.start()
