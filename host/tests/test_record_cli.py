@@ -189,3 +189,18 @@ def test_a_silent_live_hat_does_not_record_forever(tmp_path):
     assert rec.ended_by == "silence" and rec.frames == 0
     d = capture.decode(tmp_path / "s.hcap")
     assert [e["event"] for _, e in d.events] == ["connected"] and d.frames == []
+
+
+def test_a_fast_replays_link_events_are_on_its_own_clock(tmp_path):
+    """At speed=max the chunks carry the source's own times, so must its events: the
+    'end' comes after the last frame (it was stamped with the wall clock, ~T0+now, far
+    from the data), and 'connected' before the first."""
+    src = make_session(tmp_path / "src.hcap", seconds=10.0)
+    dst = tmp_path / "dst.hcap"
+    assert main(["record", f"replay:{src}?speed=max", "-o", str(dst)]) == 0
+    recs = list(capture.read(dst))
+    data = [r.host_time_s for r in recs if r.kind == "data"]
+    events = {r.event["event"]: r.host_time_s for r in recs if r.kind == "event"}
+    assert "end" in events and "connected" in events
+    assert data[-1] <= events["end"] < data[-1] + 1.0
+    assert data[0] - 1.0 < events["connected"] <= data[0]

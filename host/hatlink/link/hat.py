@@ -101,6 +101,7 @@ class AsyncHat:
         # (frame, monotonic receive time, host receive time), replaced as one
         # object so readers in other threads never see a mix of two frames.
         self._newest: tuple[Frame | None, float, float] = (None, -math.inf, math.nan)
+        self._last_chunk_t = math.nan  # the newest chunk's host time (s), for link events
         self._status: Status | None = None
         self._queue_size = queue_size
         self._subscribers: list[collections.deque[tuple[float, Frame] | None]] = []
@@ -345,7 +346,23 @@ class AsyncHat:
 
     def _event(self, name: str, **info: Any) -> None:
         if self._writer is not None:
-            self._writer.write_event(now_s(), name, self.transport.scheme, **info)
+            self._writer.write_event(self._event_time_s(), name, self.transport.scheme, **info)
+
+    def _event_time_s(self) -> float:
+        """When a link event happened, on the chunks' clock (Unix s).
+
+        A live link: now.  A source that runs faster than real time (``sim:``
+        or ``replay:`` at ``speed=max``) stamps its chunks with its own clock,
+        so its events take the newest chunk's time (its time origin before the
+        first): an ``end`` then sits after the last frame, not seconds before it.
+        """
+        if not self.transport.realtime:
+            newest = self._last_chunk_t
+            if newest == newest:
+                return newest
+            if self.transport.time_origin_s is not None:
+                return self.transport.time_origin_s
+        return now_s()
 
     @property
     def recording(self) -> bool:
@@ -390,6 +407,7 @@ class AsyncHat:
 
     def _on_chunk(self, chunk: Chunk) -> None:
         data = chunk.data
+        self._last_chunk_t = chunk.host_time_s
         self._stats.bytes_received += len(data)
         self._stats.chunks_received += 1
         if self._writer is not None:
