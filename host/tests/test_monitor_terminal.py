@@ -177,6 +177,30 @@ def test_live_monitor_draws_the_final_view_when_stopped():
     assert "head back → lift up FULL" in out
 
 
+def test_log_lines_print_above_the_view_and_the_handler_is_put_back():
+    """A warning logged while the view runs goes through the view's console (rich keeps
+    the view below it) instead of being written into the middle of a redraw."""
+    import io
+    import logging
+
+    s, _ = started("arm")
+    c = Console(record=True, width=110, color_system=None, force_terminal=False, file=io.StringIO())
+    h = logging.StreamHandler(sys.stderr)
+    h.setFormatter(logging.Formatter("%(levelname)s %(name)s: %(message)s"))
+    root = logging.getLogger()
+    root.addHandler(h)
+    try:
+        with LiveMonitor(s, console=c):
+            assert h.stream is not sys.stderr  # the handler writes through the console now
+            logging.getLogger("hatlink.test").warning("the link is slow")
+        assert h.stream is sys.stderr  # put back
+    finally:
+        root.removeHandler(h)
+    out = c.export_text()
+    assert "WARNING hatlink.test: the link is slow" in out
+    assert out.index("the link is slow") < out.rindex("MODE")  # the final view comes after it
+
+
 def hatlink(*args: str, timeout: float = 120) -> subprocess.CompletedProcess:
     env = dict(os.environ, COLUMNS="130")  # rich's width when stderr is not a terminal
     return subprocess.run([sys.executable, "-m", "hatlink", *args], capture_output=True, text=True, timeout=timeout,

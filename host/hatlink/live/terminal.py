@@ -27,7 +27,7 @@ head (``◀``/``▶`` at an end when it is off the scale), ``│`` the zero.
 from __future__ import annotations
 
 import time
-from typing import TYPE_CHECKING, Callable
+from typing import TYPE_CHECKING, Any, Callable
 
 from rich.console import Group, RenderableType
 from rich.panel import Panel
@@ -365,6 +365,22 @@ class TerminalView:
 REFRESH_HZ = 10.0
 
 
+class _ConsoleLines:
+    """A text stream that prints whole lines through a rich console (above a live view)."""
+
+    def __init__(self, console: "Console") -> None:
+        self.console = console
+
+    def write(self, text: str) -> int:
+        line = text.rstrip("\n")
+        if line:
+            self.console.print(line, markup=False, highlight=False, soft_wrap=True)
+        return len(text)
+
+    def flush(self) -> None:
+        pass
+
+
 class LiveMonitor:
     """The terminal view running beside a session: a :class:`LiveStateObserver` on
     ``session`` and a :class:`rich.live.Live` that redraws :class:`TerminalView` at
@@ -389,12 +405,32 @@ class LiveMonitor:
                          redirect_stdout=False, redirect_stderr=False)
 
     def start(self) -> "LiveMonitor":
+        self._route_logging()
         self.live.start()
         return self
+
+    def _route_logging(self) -> None:
+        """While the view runs, log lines that would go to the terminal print above it.
+
+        A plain ``StreamHandler`` on stderr writes between rich's redraws and
+        garbles the view; the console's own ``print`` keeps the view below the
+        log.  The handlers are put back by :meth:`stop`.
+        """
+        import logging
+        import sys
+
+        self._swapped: list[tuple[logging.StreamHandler[Any], Any]] = []
+        for h in logging.getLogger().handlers:
+            if type(h) is logging.StreamHandler and h.stream in (sys.stderr, sys.stdout, sys.__stderr__):
+                self._swapped.append((h, h.stream))
+                h.setStream(_ConsoleLines(self.console))  # type: ignore[arg-type]
 
     def stop(self) -> None:
         """Draw the final view and stop redrawing."""
         self.live.stop()
+        for h, stream in getattr(self, "_swapped", []):
+            h.setStream(stream)
+        self._swapped = []
         if not self.console.is_terminal:
             self.console.line()  # a file or pipe gets the final view, then a line end before what follows
 
