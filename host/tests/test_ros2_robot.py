@@ -327,11 +327,44 @@ def test_services_can_be_left_out_and_the_default_qos_is_reliable_depth_1_volati
 
 
 def test_a_moving_command_before_open_is_refused():
-    from hatlink.safety import SafetyGate
-
     robot = make_robot()
     robot.stop(0.0)  # a stop is always allowed (nothing to send it to yet)
-    gate = SafetyGate("paper")
     with pytest.raises(RobotError, match="not open"):
         robot._apply({"base_translate": 0.1}, 0.0, None)
-    assert robot.published == 0 and gate.interventions == 0
+    assert robot.published == 0 and not robot.ros.is_open  # nothing was published, no node was started
+
+
+# --- the command line, interrupted for real -------------------------------------------------------
+
+def test_teleop_robot_ros2_ctrl_c_mid_turn_ends_with_a_zero_and_the_stop_service(stand_in):
+    """`hatlink teleop --robot ros2` in its own process, in real time, gets a real SIGINT while
+    the base turns: the last Twist stretch_driver's stand-in receives is all zeros, and the stop
+    service is called after it (not just a KeyboardInterrupt raised inside a Session)."""
+    import os
+    import signal
+    import subprocess
+
+    mark = stand_in.mark()
+    p = subprocess.Popen([sys.executable, "-m", "hatlink", "teleop", "sim:blanket?speed=1", "--robot", "ros2",
+                          "--ros-domain-id", str(DOMAIN_ID), "--quiet"],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=dict(os.environ))
+    try:
+        # the blanket task turns left a few seconds in (sim/motion.py): wait until the base is turning
+        turning = stand_in.wait(lambda lines: any(x.get("topic") == "cmd_vel" and x["angular"][2] > 0.02
+                                                  for x in lines[mark:]), 40.0)
+        assert turning, "the base never turned"
+        p.send_signal(signal.SIGINT)
+        out, err = p.communicate(timeout=30)
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.communicate()
+    assert p.returncode == 0, err
+    assert "stopped (Ctrl-C)" in err and "Traceback" not in err
+    assert stand_in.wait(lambda lines: any(x.get("service") == "/stop_the_robot" for x in lines[mark:]), 10.0)
+    lines = stand_in.since(mark)
+    cmds = [i for i, x in enumerate(lines) if x.get("topic") == "cmd_vel"]
+    stop = next(i for i, x in enumerate(lines) if x.get("service") == "/stop_the_robot")
+    assert lines[cmds[-1]]["linear"] == [0.0, 0.0, 0.0] and lines[cmds[-1]]["angular"] == [0.0, 0.0, 0.0]
+    assert cmds[-1] < stop  # the zero went out before the stop service was asked
+    assert stand_in.since(mark, "joints")[-1]["velocity"] == [0.0] * 5
