@@ -430,3 +430,32 @@ def test_without_the_ros2_extra_hatlink_imports_and_export_says_what_to_install(
     assert proc.returncode == 1, proc.stderr
     assert "pip install -e '.[ros2]'" in proc.stderr and "Traceback" not in proc.stderr
     assert not (tmp_path / "x.mcap").exists()
+
+
+def test_a_gate_intervention_reaches_the_gate_topic_and_diagnostics(tmp_path):
+    """The recorded sessions above have no intervention (there should be none), so their
+    /hatlink/gate comparison is between two empty lists: here the exporter's observer gets the
+    "gate" event exactly as Session._command emits it, and must write it at its host time."""
+    from mcap.writer import Writer
+
+    from hatlink.ros2.mcap_export import McapObserver
+    from hatlink.session import Session
+    from hatlink.switching import ScriptedOperator
+
+    path = tmp_path / "gate.mcap"
+    origin = 1_700_000_000.0
+    with open(path, "wb") as f:
+        w = Writer(f)
+        w.start(profile="ros2", library="test")
+        obs = McapObserver(w, Session(operator=ScriptedOperator(0.5, [])), origin)
+        obs.on_event(2.5, "gate", {"reason": "stale", "teleop_state": "active"})
+        w.finish()
+    topics, _, _, _ = read_mcap(path)
+    assert len(topics[GATE]) == 1
+    t, _, msg = topics[GATE][0]
+    assert t == ns(origin + 2.5)
+    assert json.loads(msg.data) == {"t_s": 2.5, "reason": "stale", "teleop_state": "active"}
+    (dt, _, diag), = topics[m.DIAGNOSTICS]  # one at once, at the intervention's time
+    assert dt == t
+    gate = {s.name: s for s in diag.status}["hatlink: safety gate"]
+    assert {kv.key: kv.value for kv in gate.values}["blocked"] == "stale"
