@@ -276,3 +276,17 @@ def test_without_rclpy_hatlink_runs_and_ros2_says_what_to_install(tmp_path):
             "try:\n    open_robot('ros2')\nexcept Ros2Unavailable as e:\n    print('refused', e)\n")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env={**os.environ, **env}, timeout=60)
     assert r.returncode == 0 and r.stdout.startswith("refused ROS 2 is not installed"), r.stderr
+
+
+def test_a_busy_web_port_with_the_hat_topics_is_a_clean_error():
+    # the hat topics' node is open when --web fails to bind: it must be closed, else the
+    # process aborted at exit (SIGABRT, "terminate called without an active exception")
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        s.listen()
+        r = hatlink("teleop", "sim:still?speed=max", "--ros-topics", "--ros-domain-id", str(DOMAIN_ID),
+                    "--web", str(s.getsockname()[1]), "--quiet")
+    assert r.returncode == 1, (r.returncode, r.stderr)
+    assert "give another port" in r.stderr and "terminate called" not in r.stderr

@@ -168,7 +168,12 @@ def run(args: argparse.Namespace) -> int:
                       tick_hz=args.rate, per_frame=args.per_frame, on_tick=on_tick, keep_s=600.0)
     if ros is not None:
         ros.attach(session)  # the hat topics, whichever robot drives
-    web = start_web(args)  # --web: binds its port and starts --camera now, before anything moves
+    try:
+        web = start_web(args)  # --web: binds its port and starts --camera now, before anything moves
+    except BaseException:
+        if ros is not None:
+            ros.close()  # else the node's thread still spins at exit and the process aborts (SIGABRT)
+        raise
     how = {"clicker": "press any key or the hat's switch: one press stops, a 1 s hold starts",
            "gesture": "a large head shake starts or pauses, a small one: the next mode",
            "speech": 'shake, then say "start" or "switch to drive|arm|wrist|gripper"; "stop" at any time',
