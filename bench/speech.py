@@ -14,8 +14,10 @@ result is recognize_file's: the tests check that the two agree):
 * safety: stop heard as start (must be 0), any near miss taken for a command;
 * time to a result after the audio ends: for recognize_file, the decoding
   after the last sample (wall and CPU); for streaming, from the end of the
-  speech to the result: the endpointing's silence, plus whatever of the
-  decoding (which starts during that silence) is left after it;
+  speech to the result: the endpointing's silence, plus what is left of the
+  decoding there (the audio is decoded as it comes);
+* the decoding's wall time per second of utterance audio (below 1: it keeps
+  up with a microphone, on this machine);
 * from the start of a clip (a shake, with 0.4 s of reaction time before the
   words) to the action, for the commands: what a listening window takes.
 
@@ -72,6 +74,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--endpoint", action="append", default=[], metavar="NAME=VALUE", help="an EndpointParams field")
     ap.add_argument("--cache", default=None, help="where the clips are kept (default: a temp folder)")
     ap.add_argument("--show", type=int, default=12, help="how many errors to list")
+    ap.add_argument("--voices", default="", help="only these voices, comma separated (a subset while tuning)")
+    ap.add_argument("--speeds", default="", help="only these speeds (words per minute), comma separated")
     a = ap.parse_args(argv)
 
     params = RecognizerParams(**_fields(RecognizerParams, a.set))  # type: ignore[arg-type]
@@ -79,7 +83,11 @@ def main(argv: list[str] | None = None) -> int:
     t0 = time.perf_counter()
     rec = CommandRecognizer(params)
     print(f"recogniser: {rec.vocabulary_size} words, loaded in {time.perf_counter() - t0:.2f} s; {params}")
-    clips = corpus.build(corpus.clips(a.split, a.groups.split(",")), a.cache)
+    voices = {v for v in a.voices.split(",") if v}
+    speeds = {int(w) for w in a.speeds.split(",") if w}
+    chosen = [c for c in corpus.clips(a.split, a.groups.split(","))
+              if (not voices or c.voice in voices) and (not speeds or c.speed_wpm in speeds)]
+    clips = corpus.build(chosen, a.cache)
     print(f"set: {len(clips)} clips ({a.split}), espeak: {corpus.espeak_version()}")
 
     ok: Counter[str] = Counter()
@@ -90,7 +98,9 @@ def main(argv: list[str] | None = None) -> int:
     after_end_wall: list[float] = []
     after_end_cpu: list[float] = []
     speech_end_to_result: list[float] = []
+    speech_end_to_command: list[float] = []  # of the utterances that gave a command
     decode_wall: list[float] = []
+    realtime: list[float] = []  # decoding wall time per second of utterance audio
     clip_start_to_action: list[float] = []
     for clip, path in clips:
         # one pass, as a microphone delivers audio (30 ms blocks); the result is
@@ -114,10 +124,13 @@ def main(argv: list[str] | None = None) -> int:
             stop_as_start += clip.text == "stop" and got == "start"
             if utts:
                 u = utts[0]
-                # the decoding starts during the endpointing silence (decode_started_s);
-                # decode_s is what is left of it after the endpoint (decided_s)
+                # the audio is decoded as it comes; decode_s is what is left of the
+                # decoding after the endpoint (decided_s)
                 speech_end_to_result.append(u.decided_s - u.end_s + u.decode_s)
+                if u.command is not None:
+                    speech_end_to_command.append(u.decided_s - u.end_s + u.decode_s)
                 decode_wall.append(u.decode_wall_s)
+                realtime.append(u.decode_wall_s / max(1e-3, u.decided_s - u.start_s + ep_params.preroll_s))
                 clip_start_to_action.append(u.decided_s + u.decode_s)
         if not right:
             errors.append(f"{clip.group:8} {clip.key:55} → {got}  (heard {' / '.join(u.text for u in utts) or 'nothing'})")
@@ -135,9 +148,11 @@ def main(argv: list[str] | None = None) -> int:
     print(f"decoding after the stream ends: p50 {pct(after_end_wall, 50) * 1000:.0f} ms, p90 {pct(after_end_wall, 90) * 1000:.0f} ms wall"
           f" (CPU p50 {pct(after_end_cpu, 50) * 1000:.0f} ms, p90 {pct(after_end_cpu, 90) * 1000:.0f} ms)")
     print(f"end of speech → result (streaming, endpointing + decoding): p50 {pct(speech_end_to_result, 50):.2f} s, "
-          f"p90 {pct(speech_end_to_result, 90):.2f} s")
-    print(f"decoding (wall, whole; it starts {ep_params.decode_silence_s:.2f} s into the silence): "
-          f"p50 {pct(decode_wall, 50) * 1000:.0f} ms, p90 {pct(decode_wall, 90) * 1000:.0f} ms, max {max(decode_wall, default=0) * 1000:.0f} ms")
+          f"p90 {pct(speech_end_to_result, 90):.2f} s; when it is a command p50 {pct(speech_end_to_command, 50):.2f} s, "
+          f"p90 {pct(speech_end_to_command, 90):.2f} s")
+    print(f"decoding (wall, all of it: as the audio came and at the end): "
+          f"p50 {pct(decode_wall, 50) * 1000:.0f} ms, p90 {pct(decode_wall, 90) * 1000:.0f} ms, max {max(decode_wall, default=0) * 1000:.0f} ms; "
+          f"per second of utterance audio p50 {pct(realtime, 50):.2f} s, p90 {pct(realtime, 90):.2f} s, max {max(realtime, default=0):.2f} s")
     print(f"clip start → action (0.4 s reaction + words + endpoint + decoding): p50 {pct(clip_start_to_action, 50):.2f} s, "
           f"p90 {pct(clip_start_to_action, 90):.2f} s")
     if errors and a.show:

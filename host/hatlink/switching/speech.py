@@ -35,6 +35,13 @@ How (measured and explained in docs/speech.md):
   robot, so a "start" is decoded once more against "stop" alone, at each
   of ``start_check_warps`` (1, 1.1, 1.2, 1.3); unless "start" wins every
   time, the answer is None.
+* **Decoded as it comes.**  Every decoder takes the utterance's audio
+  frame by frame while it is spoken (:meth:`CommandRecognizer.begin`,
+  :class:`Decoding`), so at the end of the speech only the decision is
+  left (a few ms).  The cepstral mean is then a fixed one
+  (``cmn_init``), not the utterance's own; when that gives None, the
+  whole utterance is decoded once more with its own mean
+  (``whole_fallback``) and a command found there is taken.
 * Words the acoustic model cannot tell from a command word (exact
   homophones such as "two" for "to") are left out of the competitors.
 * Accents: the lexicon adds non-rhotic and British forms (``start`` as
@@ -142,6 +149,16 @@ class RecognizerParams:
     #: between words (synthetic or gated audio) upsets pocketsphinx's noise
     #: removal, a real microphone never gives it; fixed seed, so deterministic
     noise_floor: float = 30.0
+    #: the cepstral mean every utterance is normalised with (pocketsphinx
+    #: ``set_cmn``): decoding as the audio arrives cannot use the utterance's
+    #: own mean.  The mean of the tune split's utterances (docs/speech.md);
+    #: "" keeps the model's default (``cmninit``)
+    #: when decoding as the audio came gives None, the whole utterance is decoded once
+    #: more at its end, normalised with its own cepstral mean (``cmn batch``): slower
+    #: (the decoding then waits for the end) but it rescues commands the fixed mean
+    #: lost; its answer is taken when it is a command (docs/speech.md)
+    whole_fallback: bool = True
+    cmn_init: str = "49.44,-10.66,-3.69,3.03,-8.15,-1.93,-4.10,-7.41,-3.50,-3.97,-1.26,-1.62,-1.98"
     decoder: tuple[tuple[str, Any], ...] = field(default=(("fwdflat", False),))  #: extra pocketsphinx options
 
 
@@ -153,7 +170,8 @@ class Decoded:
     text: str  #: what the language-model decoder heard (fillers removed)
     grammar_text: str  #: what the grammar decoder heard ("" if not run)
     frames: int  #: 10 ms feature frames decoded
-    decode_s: float  #: wall time of the decoding (s)
+    decode_s: float  #: wall time of the decoding left at the end of the utterance (s)
+    wall_s: float = 0.0  #: wall time of all of its decoding, as the audio came and at the end (s)
 
 
 class CommandRecognizer:
@@ -216,6 +234,7 @@ class CommandRecognizer:
         self.vocabulary_size = len(vocab)
         self.load_s = time.perf_counter() - t0
         self._rng_seed = 20261216
+        self._open: Optional[Decoding] = None  #: the utterance being decoded, if any
         log.debug("speech recogniser ready: %d words in %.2f s", len(vocab), self.load_s)
 
     # -- building ------------------------------------------------------------
@@ -236,23 +255,31 @@ class CommandRecognizer:
         return out
 
     # -- recognising -----------------------------------------------------------
-    def decode(self, pcm16: np.ndarray) -> Decoded:
-        """Decode one utterance (int16 mono at 16 kHz, silence around it is fine)."""
-        with _WARP_LOCK:
-            return self._decode(pcm16)
+    def begin(self) -> "Decoding":
+        """Start decoding one utterance incrementally: :meth:`Decoding.feed` it audio as it
+        arrives, :meth:`Decoding.finish` gives the result (see :class:`Decoding`).
 
-    def _decode(self, pcm16: np.ndarray) -> Decoded:
-        t0 = time.perf_counter()
-        x = np.asarray(pcm16, dtype=np.int16).reshape(-1)
-        if self.params.noise_floor > 0 and len(x):
-            rng = np.random.default_rng(self._rng_seed)
-            x = np.clip(x + rng.standard_normal(len(x)) * self.params.noise_floor, -32768, 32767).astype(np.int16)
-        raw = x.tobytes()
-        text, frames = self._run(self._lm_dec, raw)
+        One utterance at a time per recogniser: beginning another ends the
+        one still open, which is then refused (:class:`SpeechError`).
+        """
+        if self._open is not None:
+            self._open._abandon()
+        self._open = Decoding(self)
+        return self._open
+
+    def decode(self, pcm16: np.ndarray) -> Decoded:
+        """Decode one whole utterance (int16 mono at 16 kHz, silence around it is fine)."""
+        d = self.begin()
+        d.feed(pcm16)
+        return d.finish()
+
+    def _decoders(self) -> list[Any]:
+        return [self._lm_dec, *self._warp_decs, *([self._fsg_dec] if self._fsg_dec is not None else []), *self._ss_decs]
+
+    def _decide(self, text: str, gtext: str, wtexts: list[str], ss_texts: list[str]) -> tuple[Optional[str], str]:
+        """(the command or None, what was heard) from each decoder's text (the module docstring's rules)."""
         command = text if text in COMMANDS else None
-        gtext = ""
-        if self._fsg_dec is not None and (command is not None or self._warp_decs):
-            gtext, _ = self._run(self._fsg_dec, raw)
+        if self._fsg_dec is not None:
             if command is not None and gtext != command:
                 log.debug("speech: language model heard %r, grammar %r: rejected", command, gtext)
                 command = None
@@ -263,34 +290,13 @@ class CommandRecognizer:
                 # competing words must now produce exactly the grammar's command.
                 # Not when they clearly heard "switch to" something else ("switch
                 # to music", "switch to camera"): the warp would turn that into a mode
-                for dec in self._warp_decs:
-                    wtext, _ = self._run(dec, raw)
-                    if wtext == gtext:
-                        log.debug("speech: %r heard with a frequency warp (unwarped: %r)", wtext, text)
-                        command = text = wtext
-                        break
-        if command == "start":
-            for dec in self._ss_decs:
-                if self._run(dec, raw)[0] != "start":
-                    log.debug("speech: 'start' does not always beat 'stop' alone: rejected")
-                    command = None
-                    break
-        return Decoded(command, text, gtext, frames, time.perf_counter() - t0)
-
-    @staticmethod
-    def _run(dec: Any, raw: bytes) -> tuple[str, int]:
-        # every utterance from the same front-end state (the cepstral mean and
-        # the noise estimate would otherwise carry over): a result never
-        # depends on what was heard before
-        _set_warp(dec)
-        dec.reinit_feat()
-        dec.start_utt()
-        if raw:
-            dec.process_raw(raw, False, True)
-        dec.end_utt()
-        h = dec.hyp()
-        words = [] if h is None else [_base_word(w) for w in h.hypstr.split() if w not in _FILLERS]
-        return " ".join(words), dec.n_frames()
+                if gtext in wtexts:
+                    log.debug("speech: %r heard with a frequency warp (unwarped: %r)", gtext, text)
+                    command = text = gtext
+        if command == "start" and any(t != "start" for t in ss_texts):
+            log.debug("speech: 'start' does not always beat 'stop' alone: rejected")
+            command = None
+        return command, text
 
     def recognize_pcm(self, pcm16: np.ndarray, rate_hz: int = RATE_HZ) -> Optional[str]:
         """The command said in these samples (int16 or float in [-1, 1], mono, any rate), or None.
@@ -315,6 +321,148 @@ class CommandRecognizer:
         a readable WAV.
         """
         return self.recognize_pcm(load_pcm16(path), RATE_HZ)
+
+    def _decode_whole(self, raw: bytes) -> tuple[Optional[str], str, str]:
+        """(command, text, grammar text) of a whole utterance, normalised with its own mean.
+
+        The same rules as :meth:`_decide`; the decoders that cannot change
+        the answer are not run (the warps only when the grammar heard a
+        command, the start check only for "start").
+        """
+        text = self._whole(self._lm_dec, raw)
+        gtext = self._whole(self._fsg_dec, raw) if self._fsg_dec is not None else ""
+        wtexts: list[str] = []
+        if text not in COMMANDS and gtext in COMMANDS:
+            for dec in self._warp_decs:
+                wtexts.append(self._whole(dec, raw))
+                if wtexts[-1] == gtext:
+                    break
+        command, text = self._decide(text, gtext, wtexts, [])
+        if command == "start":
+            for dec in self._ss_decs:
+                if self._whole(dec, raw) != "start":
+                    log.debug("speech: 'start' does not always beat 'stop' alone: rejected")
+                    return None, text, gtext
+        return command, text, gtext
+
+    @staticmethod
+    def _whole(dec: Any, raw: bytes) -> str:
+        # from the same front-end state as every utterance; ``full_utt``: the
+        # utterance's own cepstral mean (the model's ``cmn batch``)
+        with _WARP_LOCK:
+            _set_warp(dec)
+            dec.reinit_feat()
+        dec.start_utt()
+        dec.process_raw(raw, False, True)
+        dec.end_utt()
+        return _words(dec.hyp())
+
+
+class Decoding:
+    """One utterance decoded as its audio arrives (from :meth:`CommandRecognizer.begin`).
+
+    Every decoder of the recogniser (the competing words, their warped
+    copies, the grammar, the start check) takes each chunk as it comes
+    (``process_raw`` without ``full_utt``), so that at the end of the speech
+    only their last frames and the decision are left: :meth:`finish` takes a
+    few milliseconds instead of decoding the whole utterance then.  Without
+    the whole utterance the cepstral mean cannot be the utterance's own
+    (pocketsphinx's ``cmn batch``); it is ``RecognizerParams.cmn_init``, a
+    fixed mean (measured on the tune split) that pocketsphinx's live
+    normalisation keeps for an utterance this short (it updates after 800
+    frames, ``cmn_live.c``).  Each utterance starts from that same state, so
+    a result never depends on what was heard before, and the same samples
+    in any chunking give the same result.
+    """
+
+    def __init__(self, rec: CommandRecognizer) -> None:
+        self._rec = rec
+        self._decs = rec._decoders()
+        self._rng = np.random.default_rng(rec._rng_seed)  # the noise floor, the same for every utterance
+        self._live = True
+        self.frames = 0  #: samples fed so far
+        self._raw: list[bytes] = []  #: what was fed (noise floor added), for the whole-utterance fallback
+        self.feed_s = 0.0  #: wall time spent in :meth:`feed` (s)
+        t0 = time.perf_counter()
+        with _WARP_LOCK:  # the warp's filterbank is built here, from process-wide statics
+            for dec in self._decs:
+                _set_warp(dec)
+                dec.reinit_feat()
+                if rec.params.cmn_init:
+                    dec.set_cmn(rec.params.cmn_init)
+                dec.start_utt()
+        self.feed_s += time.perf_counter() - t0
+
+    def _check(self) -> None:
+        if not self._live:
+            raise SpeechError("this utterance's decoding was ended (another began on the same recogniser); begin a new one")
+
+    def feed(self, pcm16: np.ndarray) -> None:
+        """More of the utterance (int16 mono at 16 kHz, any length)."""
+        self._check()
+        t0 = time.perf_counter()
+        x = np.asarray(pcm16, dtype=np.int16).reshape(-1)
+        if len(x):
+            if self._rec.params.noise_floor > 0:
+                noise = self._rng.standard_normal(len(x)) * self._rec.params.noise_floor
+                x = np.clip(x + noise, -32768, 32767).astype(np.int16)
+            raw = x.tobytes()
+            self._raw.append(raw)
+            for dec in self._decs:
+                dec.process_raw(raw, False, False)
+            self.frames += len(x)
+        self.feed_s += time.perf_counter() - t0
+
+    def partial(self) -> tuple[Optional[str], str]:
+        """(command, text) decided on what the decoders have heard so far; the utterance goes on.
+
+        Without the start check (that is for :meth:`finish`): used to tell
+        whether the utterance so far is only the start of a command
+        ("switch to", a pause) and should wait for the rest.
+        """
+        self._check()
+        rec = self._rec
+        texts = [_words(dec.hyp()) for dec in self._decs]
+        nw = len(rec._warp_decs)
+        gtext = texts[1 + nw] if rec._fsg_dec is not None else ""
+        return rec._decide(texts[0], gtext, texts[1 : 1 + nw], [])
+
+    def finish(self) -> Decoded:
+        """The end of the utterance: the decision (``decode_s`` is this call's wall time)."""
+        self._check()
+        t0 = time.perf_counter()
+        self._live = False
+        if self._rec._open is self:
+            self._rec._open = None
+        texts = []
+        for dec in self._decs:
+            dec.end_utt()
+            texts.append(_words(dec.hyp()))
+        rec = self._rec
+        nw = len(rec._warp_decs)
+        text, wtexts = texts[0], texts[1 : 1 + nw]
+        rest = texts[1 + nw :]
+        gtext = rest.pop(0) if rec._fsg_dec is not None else ""
+        command, text = rec._decide(text, gtext, wtexts, rest)
+        if command is None and rec.params.whole_fallback and self._raw:
+            command, whole_text, whole_g = rec._decode_whole(b"".join(self._raw))
+            if command is not None:
+                log.debug("speech: %r heard in the whole utterance (as it came: %r)", command, text)
+                text, gtext = whole_text, whole_g
+        self._raw = []
+        took = time.perf_counter() - t0
+        self.feed_s += took
+        return Decoded(command, text, gtext, rec._lm_dec.n_frames(), took, self.feed_s)
+
+    def _abandon(self) -> None:
+        if self._live:
+            self._live = False
+            for dec in self._decs:
+                dec.end_utt()
+
+
+def _words(h: Any) -> str:
+    return "" if h is None else " ".join(_base_word(w) for w in h.hypstr.split() if w not in _FILLERS)
 
 
 # -- lexicon and language model ------------------------------------------------

@@ -9,11 +9,12 @@ utterances:
 * **Onset**: ``onset_frames`` speech frames among the last
   ``onset_frames + 1`` start an utterance; ``preroll_s`` of audio before
   them is kept, so the first consonant is not lost.
+* **Decoding as it comes**: from its onset (preroll included) the
+  utterance's audio goes to the recogniser frame by frame
+  (:meth:`~hatlink.switching.speech.CommandRecognizer.begin`), so at its
+  end only the decision is left to do.
 * **End**: after ``end_silence_s`` without speech the utterance ends
-  and is decided.  Its decoding starts earlier, after ``decode_silence_s``
-  of silence, so that it runs during the rest of the endpointing silence:
-  if speech comes back before the end, that early result is thrown away.
-  A command ends the utterance at once.  Anything that is the start of a
+  and is decided.  A command ends the utterance at once.  Anything that is the start of a
   command ("switch", "switch to") waits up to ``pause_s`` for more speech
   and, if it comes, the utterance goes on: a slow speaker who pauses
   after "switch to" is not cut off, and a quick "stop" is not kept waiting.
@@ -39,7 +40,7 @@ import numpy as np
 from .audio import RATE_HZ, Resampler, to_pcm16
 
 if TYPE_CHECKING:
-    from .speech import CommandRecognizer, Decoded
+    from .speech import CommandRecognizer, Decoding
 
 log = logging.getLogger(__name__)
 
@@ -57,15 +58,6 @@ class EndpointParams:
     onset_frames: int = 3  #: speech frames among the last onset_frames + 1 that start an utterance
     preroll_s: float = 0.21  #: audio kept from before the onset
     end_silence_s: float = 0.21  #: silence after which the utterance ends (its result is decided)
-    #: silence after which the utterance so far is decoded (≤ end_silence_s): below
-    #: end_silence_s the decoding overlaps the rest of the endpointing silence.  Off
-    #: by default (= end_silence_s): decoding at 0.06 s was 0.14 s sooner (p50) but
-    #: cost 3 of 144 tune commands and 3 of 264 rejections (docs/speech.md)
-    decode_silence_s: float = 0.21
-    #: the early decoding's audio is padded to ``end_silence_s`` of silence with the
-    #: silence heard so far, repeated: pocketsphinx's answer depends on how much
-    #: silence follows the speech
-    pad_early: bool = True
     pause_s: float = 1.2  #: how long the start of a command waits for the rest
     max_utterance_s: float = 6.0  #: an utterance is decoded at this length at the latest
     min_speech_s: float = 0.12  #: bursts with less speech than this are ignored
@@ -80,12 +72,10 @@ class Utterance:
     decided_s: float  #: audio time when the endpoint was decided (end_s + the silence waited)
     command: Optional[str]  #: the command, or None (not a command, or not clear enough)
     text: str  #: what the decoder heard
-    #: wall time of decoding still due after ``decided_s`` (s): the decoding
-    #: started at ``decode_started_s`` (audio time), so the result is ready at
-    #: audio time ``decided_s + decode_s`` (0 when it finished within the silence)
+    #: wall time of the decoding still due after ``decided_s`` (s): the audio was
+    #: decoded as it came, so the result is ready at audio time ``decided_s + decode_s``
     decode_s: float
-    decode_wall_s: float = 0.0  #: wall time the decoding took in all (s)
-    decode_started_s: float = 0.0  #: audio time the decoded audio ends and its decoding starts (s)
+    decode_wall_s: float = 0.0  #: wall time the utterance's decoding took in all, as it came and at the end (s)
 
 
 class Endpointer:
@@ -101,9 +91,9 @@ class Endpointer:
         self._pre_n = max(0, int(round(p.preroll_s / FRAME_S)))
         self._end_n = max(1, int(round(p.end_silence_s / FRAME_S)))
         self.end_frames = self._end_n  #: frames of silence that end an utterance
-        self._early_n = min(self._end_n, max(1, int(round(p.decode_silence_s / FRAME_S))))
         self._pause_n = max(self._end_n, int(round(p.pause_s / FRAME_S)))
         self._max_n = max(1, int(round(p.max_utterance_s / FRAME_S)))
+        self.max_frames = self._max_n  #: an utterance is decided at this many frames
         self._min_n = max(1, int(round(p.min_speech_s / FRAME_S)))
         self.reset()
 
@@ -117,7 +107,6 @@ class Endpointer:
         self.speech_count = 0
         self.silence = 0
         self.waiting_pause = False  #: the utterance so far is the start of a command
-        self.early_valid = False  #: the early decoding (at "early") still stands: no speech since
         self._index = 0
 
     @property
@@ -126,9 +115,9 @@ class Endpointer:
         return self.speech_first >= 0
 
     def push(self, frame: bytes, speech: bool) -> Optional[str]:
-        """One frame; returns "end" when the open utterance should be decided now, "drop",
-        or "early" when its audio so far should be decoded (the result is used at
-        "end" if no speech came in between: :attr:`early_valid`)."""
+        """One frame; returns "start" when it opened an utterance (:attr:`frames` holds
+        its audio so far, preroll included), "end" when the open utterance should be
+        decided now, "drop" when it was too short, else None."""
         i = self._index
         self._index += 1
         p = self.params
@@ -145,6 +134,7 @@ class Endpointer:
                 self.speech_count = sum(1 for _, _, s in window if s)
                 self.silence = 0
                 self._recent.clear()
+                return "start"
             return None
         self.frames.append(frame)
         if speech:
@@ -152,11 +142,9 @@ class Endpointer:
             self.speech_count += 1
             self.silence = 0
             self.waiting_pause = False
-            self.early_valid = False
         else:
             self.silence += 1
         if len(self.frames) >= self._max_n:
-            self.early_valid = False  # decoded here, whole
             return "end"
         limit = self._pause_n if self.waiting_pause else self._end_n
         if self.silence == limit or (self.waiting_pause and self.silence > limit):
@@ -164,9 +152,6 @@ class Endpointer:
                 self._close()
                 return "drop"
             return "end"
-        if self.silence == self._early_n and not self.waiting_pause and self.speech_count >= self._min_n:
-            self.early_valid = True
-            return "early"
         return None
 
     def stream_end(self) -> bool:
@@ -195,7 +180,6 @@ class Endpointer:
         self.speech_first = self.speech_last = -1
         self.speech_count = self.silence = 0
         self.waiting_pause = False
-        self.early_valid = False
 
     def frame_time(self, index: int) -> float:
         """Audio time of the start of frame ``index`` (s)."""
@@ -231,7 +215,7 @@ class StreamingRecognizer:
             raise RuntimeError(f"unexpected VAD frame size {self._vad.frame_bytes}")
         self._resampler = Resampler(self.rate_hz, RATE_HZ)
         self._pending = np.zeros(0, dtype=np.int16)
-        self._early: Optional[tuple["Decoded", float]] = None  #: (result, audio time) of the early decoding
+        self._decoding: Optional["Decoding"] = None  #: the open utterance's decoding
         self.utterances: list[Utterance] = []  #: every utterance so far
 
     @property
@@ -263,7 +247,7 @@ class StreamingRecognizer:
             pad = np.zeros(FRAME_SAMPLES - len(self._pending), dtype=np.int16)
             out += self._frames(pad)  # the last partial frame, completed with silence
         if self.endpointer.stream_end():
-            u = self._decode(final=True)
+            u = self._decide(final=True)
             if u is not None:
                 out.append(u)
         return out
@@ -272,47 +256,44 @@ class StreamingRecognizer:
         buf = np.concatenate([self._pending, np.asarray(pcm, dtype=np.int16)]) if len(self._pending) else np.asarray(pcm, dtype=np.int16)
         n = len(buf) // FRAME_SAMPLES
         out: list[Utterance] = []
+        ep = self.endpointer
         for k in range(n):
-            frame = buf[k * FRAME_SAMPLES : (k + 1) * FRAME_SAMPLES].tobytes()
-            what = self.endpointer.push(frame, bool(self._vad.is_speech(frame)))
-            if what == "early":
-                self._early_decode()
+            frame = buf[k * FRAME_SAMPLES : (k + 1) * FRAME_SAMPLES]
+            was_open = ep.in_speech
+            what = ep.push(frame.tobytes(), bool(self._vad.is_speech(frame.tobytes())))
+            if what == "start":
+                self._decoding = self.recognizer.begin()
+                self._decoding.feed(np.frombuffer(b"".join(ep.frames), dtype=np.int16))
+                continue
+            if was_open and self._decoding is not None:
+                self._decoding.feed(frame)  # decoded as it comes
+            if what == "drop":
+                self._decoding = None  # the next begin() ends it
             elif what == "end":
-                u = self._decode(final=False)
+                u = self._decide(final=False)
                 if u is not None:
                     out.append(u)
         self._pending = buf[n * FRAME_SAMPLES :].copy()
         return out
 
-    def _early_decode(self) -> None:
-        # the decoder is given the trailing silence it would have at the end: the
-        # silence heard so far, repeated (pocketsphinx's answer depends on it)
+    def _decide(self, *, final: bool) -> Optional[Utterance]:
         ep = self.endpointer
-        quiet = ep.frames[len(ep.frames) - ep.silence :]
-        more = (ep.end_frames - ep.silence) if ep.params.pad_early else 0
-        pad = [quiet[k % len(quiet)] for k in range(more)] if quiet else []
-        pcm = np.frombuffer(b"".join(ep.frames + pad), dtype=np.int16)
-        self._early = (self.recognizer.decode(pcm), ep.frame_time(ep.next_index))
-
-    def _decode(self, *, final: bool) -> Optional[Utterance]:
-        ep = self.endpointer
+        dec = self._decoding
+        if dec is None:  # pragma: no cover - an open utterance always has its decoding
+            raise RuntimeError("an utterance ended that was never begun")
         decided = ep.frame_time(ep.next_index)
-        if ep.early_valid and self._early is not None:
-            d, started = self._early  # decoded during the endpointing silence
-        else:
-            pcm = np.frombuffer(b"".join(ep.frames), dtype=np.int16)
-            d, started = self.recognizer.decode(pcm), decided
-        self._early = None
+        if not final and not ep.waiting_pause and len(ep.frames) < ep.max_frames:
+            command, heard = dec.partial()
+            if command is None and _is_command_prefix(heard) and ep.decided(True):
+                # "switch to" and a pause: the utterance goes on (decoded as it comes)
+                log.debug("speech: %r at %.2f s is the start of a command: waiting", heard, decided)
+                return None
         start = ep.frame_time(ep.speech_first)
         end = ep.frame_time(ep.speech_last + 1)
-        due = max(0.0, d.decode_s - (decided - started))
-        prefix = d.command is None and _is_command_prefix(d.text)
-        if not final and ep.decided(prefix):
-            log.debug("speech: %r at %.2f s is the start of a command: waiting", d.text, decided)
-            return None
-        if final:
-            ep.decided(False)
-        u = Utterance(start, end, decided, d.command, d.text, due, d.decode_s, started)
+        d = dec.finish()
+        self._decoding = None
+        ep.decided(False)
+        u = Utterance(start, end, decided, d.command, d.text, d.decode_s, d.wall_s)
         self.utterances.append(u)
         log.debug("speech: %.2f–%.2f s %r → %s", start, end, d.text, d.command)
         return u
