@@ -1,7 +1,8 @@
 """Measure the speech recogniser on the espeak-ng set: accuracy, rejection, time to a result.
 
     python bench/speech.py [--split held-out|tune|all] [--groups command,oog,minimal]
-                           [--set NAME=VALUE ...] [--cache DIR] [--show N]
+                           [--set NAME=VALUE ...] [--endpoint NAME=VALUE ...]
+                           [--voices V,V,...] [--speeds N,N,...] [--cache DIR] [--show N]
 
 The set (hatlink.switching.speech_corpus) is made with espeak-ng on first use
 and cached.  Each clip is read and resampled as recognize_file does, then fed to a
