@@ -345,14 +345,20 @@ def test_teleop_robot_ros2_ctrl_c_mid_turn_ends_with_a_zero_and_the_stop_service
     import subprocess
 
     mark = stand_in.mark()
+    # no navigation-mode call: waiting for its discovery delays the hat's start against the script's
+    # session clock, and the scripted start can then fall in the virtual hat's boot (calibration fails,
+    # nothing moves; see the review notes). The call itself is tested above.
     p = subprocess.Popen([sys.executable, "-m", "hatlink", "teleop", "sim:blanket?speed=1", "--robot", "ros2",
-                          "--ros-domain-id", str(DOMAIN_ID), "--quiet"],
+                          "--ros-domain-id", str(DOMAIN_ID), "--ros-navigation-service", "", "--quiet"],
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=dict(os.environ))
     try:
         # the blanket task turns left a few seconds in (sim/motion.py): wait until the base is turning
-        turning = stand_in.wait(lambda lines: any(x.get("topic") == "cmd_vel" and x["angular"][2] > 0.02
-                                                  for x in lines[mark:]), 40.0)
-        assert turning, "the base never turned"
+        turning = stand_in.wait(lambda lines: p.poll() is not None or any(
+            x.get("topic") == "cmd_vel" and x["angular"][2] > 0.02 for x in lines[mark:]), 40.0)
+        if p.poll() is not None or not turning:
+            p.kill()
+            out, err = p.communicate()
+            pytest.fail(f"the base never turned (exit {p.returncode}):\n{err}")
         p.send_signal(signal.SIGINT)
         out, err = p.communicate(timeout=30)
     finally:
