@@ -8,7 +8,7 @@ recording of the blanket task of the paper's Fig. 3 (``sim:blanket``, 50 s),
 its packets repeated back to back with sequence numbers, hat clock and host
 times running on, so the head tilts, shakes and switches modes all along.
 That capture has no recorded decisions, so the export re-runs it with the
-documented assumption (start 1 s in, each shake selects the next mode).
+documented assumption (start 1 s after the first usable frame, each shake selects the next mode).
 Then times :func:`hatlink.ros2.mcap_export.export_capture` R times (default
 3; wall time and CPU time of this process, best of R) and prints the
 capture's frames and records, the messages written, the MCAP file's size and

@@ -4,7 +4,8 @@
 by ``hatlink demo`` stores its decisions (``teleop`` events) and, in its
 header's ``demo`` key, the initial mode, profile and task phases; those are
 applied again exactly.  A capture without decisions gets a
-:class:`~hatlink.switching.CyclingOperator` (start 1 s in, each head shake
+:class:`~hatlink.switching.CyclingOperator` (start 1 s after the hat's first
+usable frame, each head shake
 selects the next mode).
 
 A capture can come from anywhere, so everything read here is checked: a
@@ -99,10 +100,12 @@ def capture_decisions(records: list[Any], header: Any) -> CaptureDecisions:
 
 def operator_for(decisions: CaptureDecisions, speech_delay_s: float = 0.8) -> Operator:
     """A :class:`RecordedOperator` when the capture stores decisions, else a
-    :class:`CyclingOperator` (start at 1 s, each shake → the next mode)."""
+    :class:`CyclingOperator` (start 1 s after the first usable frame, each shake
+    → the next mode: a capture's first frames may come from a hat still booting)."""
     if decisions.actions:
         return RecordedOperator(decisions.actions)
-    return CyclingOperator(1.0, initial_mode=decisions.initial_mode, speech_delay_s=speech_delay_s)
+    return CyclingOperator(1.0, initial_mode=decisions.initial_mode, speech_delay_s=speech_delay_s,
+                           after_first_frame=True)
 
 
 def session_from_capture(path: str | Path, *, profile: Any = None, warn: bool = True) -> tuple[Session, SessionRecord]:
@@ -129,5 +132,5 @@ def session_from_capture(path: str | Path, *, profile: Any = None, warn: bool = 
     session.finish()
     title = f"{Path(path).name} — {reader.header.url or reader.header.transport}"
     if not dec.actions:
-        title += " — no decisions recorded: start at 1 s, each shake assumed to select the next mode"
+        title += " — no decisions recorded: start 1 s after the first usable frame, each shake assumed to select the next mode"
     return session, session.record(phases=dec.phases, title=title)

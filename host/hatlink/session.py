@@ -470,6 +470,12 @@ class Session:
         hat.on_state.append(on_state)
         self.robot.open()
         self.robot_open = True
+        # session time 0 is when the robot is ready and the link starts: a robot that
+        # takes seconds to open (stretch_body's start-up, a ROS service) must not use up
+        # the time a script or the user gives from the start
+        mono0, wall0 = clock(), time.time()
+        if realtime:
+            origin[0] = wall0
         try:
             await hat.start()
             while not closed.is_set():

@@ -360,7 +360,9 @@ def test_a_clean_bluetoothd_restart_is_a_lost_link_the_robot_stops_and_it_reconn
         # from one stale period (plus a tick) after the restart until the link
         # was back, every command the robot got was a stop
         outage = [(t, m, st) for t, m, st in ticks if t_restart + stale + 0.1 <= t <= t_back]
-        assert len(outage) >= 7, outage
+        # ~10 Hz over that window (the loop's sleeps run long under load: at least 3/4 of them)
+        window = t_back - (t_restart + stale + 0.1)
+        assert len(outage) >= max(5, int(0.75 * window / 0.1)), (window, outage)
         assert not any(m for _, m, _ in outage), outage
         assert all(st == "stale" for _, _, st in outage), outage
         assert any(m for t, m, _ in ticks if t < t_restart)  # it was moving before

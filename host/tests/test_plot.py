@@ -48,18 +48,45 @@ def test_plot_command_draws_a_demo_capture(demo_capture, tmp_path, capsys):
 
 
 def test_plot_any_capture_without_decisions(tmp_path, capsys):
-    """A capture recorded by the link (no teleop events): start 1 s in, each
-    shake selects the next mode."""
+    """A capture recorded by the link (no teleop events): start 1 s after the
+    first usable frame, each shake selects the next mode."""
     cap = tmp_path / "rec.hcap"
     with hatlink.open("sim:blanket", record=str(cap), queue_size=100000) as hat:
         n = sum(1 for _ in hat)
     assert n > 900
     session, rec = session_from_capture(cap)
     assert [b for _, _, b in session.mode_switches] == ["arm", "wrist", "gripper", "drive"]
-    assert rec.start_t == pytest.approx(1.0)
+    first = rec.frame_t[rec.valid][0]
+    assert rec.start_t == pytest.approx(first + 1.0)
+    assert "active" in rec.tick_state
     assert main(["plot", str(cap)]) == 0
     assert (tmp_path / "rec.png").stat().st_size > 20000
     assert "4 mode switches" in capsys.readouterr().out
+
+
+def test_a_capture_that_begins_while_the_hat_boots_still_starts(tmp_path):
+    """Its first 2 s are sensor-fault frames (a BNO055 not yet fusing): the assumed start
+    comes 1 s after the first usable frame, so the re-run calibrates and then moves (a start
+    at 1 s of session time fell among the fault frames and nothing ever moved)."""
+    import numpy as np
+
+    from hatlink import capture
+    from hatlink.orientation import euler_to_quat
+    from hatlink.protocol import FLAG_SENSOR_FAULT, Frame, encode
+
+    cap = tmp_path / "boot.hcap"
+    t0 = 1_765_750_000.0
+    with capture.CaptureWriter(cap, capture.CaptureHeader(url="ble:HAT-1", transport="ble")) as w:
+        w.write_event(t0, "connected")
+        for i in range(200):
+            t = i * 0.05
+            pitch = 30.0 if t > 6.0 else 0.0
+            q = np.round(euler_to_quat(0.0, pitch, 0.0) * 16384).astype(int).tolist()
+            flags = FLAG_SENSOR_FAULT if t < 2.0 else 0
+            w.write(t0 + t, encode(Frame(i, 1000 + i * 50, *q, 0xFF, flags)))
+    session, rec = session_from_capture(cap)
+    assert rec.start_t == pytest.approx(3.0)
+    assert rec.velocities["base_translate"].max() > 0.0  # forward tilt after 6 s drove forward
 
 
 def test_plot_missing_capture_is_a_clear_error(tmp_path, capsys):

@@ -83,3 +83,25 @@ def test_an_observer_that_raises_ends_the_run_with_the_robot_stopped():
     with pytest.raises(RuntimeError, match="publisher failed"):
         s.run()
     assert stops, "the robot was not stopped"
+
+
+def test_session_time_starts_when_the_robot_is_ready():
+    """A robot that takes seconds to open (stretch_body's start-up, a ROS 2 service) does
+    not use up session time: the first frame arrives near time 0, not after the opening,
+    so a script's or a user's start is not spent before there is anything to calibrate on."""
+    import time
+
+    offset = [0.0]
+
+    def clock() -> float:
+        return time.monotonic() + offset[0]
+
+    class SlowRobot(SimStretch):
+        def open(self) -> None:
+            offset[0] += 3.0  # three seconds pass on the session's clock while it opens
+
+    s = Session("sim:still?speed=1", robot=SlowRobot(), operator=ScriptedOperator(1.0, []))
+    s.run(duration_s=2.0, clock=clock)
+    rec = s.record()
+    assert len(rec.frame_t) > 10
+    assert rec.frame_t[0] < 1.0, rec.frame_t[0]

@@ -13,7 +13,7 @@ def register(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> None
         help="write a capture as an MCAP file with ROS 2 messages (Foxglove, ros2 bag)",
         description=(
             "Re-run a capture through Teleop and the safety gate (with the capture's recorded decisions; "
-            "without them, start 1 s in and each head shake selects the next mode) and write an MCAP file "
+            "without them, start 1 s after the first usable frame and each head shake selects the next mode) and write an MCAP file "
             "in rosbag2's format (profile ros2, CDR, ros2msg schemas): the frames' bytes, the head "
             "orientation (sensor_msgs/Imu), the commands the robot would have got (geometry_msgs/Twist and "
             "sensor_msgs/JointState, under /hatlink/replay/ so that playing the file drives no robot), mode, state, the capture's events, the decisions, "

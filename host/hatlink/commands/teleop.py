@@ -46,7 +46,7 @@ def register(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> None
                    "say \"start\" or \"switch to drive|arm|wrist|gripper\" into the microphone; \"stop\" at any "
                    "time; needs the speech extra), script (a built-in "
                    "sim: motion's own script), cycle (for dry runs on motion files and recordings: start "
-                   "1.5 s in, each head shake selects the next mode). Default: script for a built-in sim: "
+                   "1.5 s after the hat's first usable frame, each head shake selects the next mode). Default: script for a built-in sim: "
                    "motion, else clicker")
     rate = p.add_mutually_exclusive_group()
     rate.add_argument("--rate", type=float, default=10.0, metavar="HZ", help="command rate (default: %(default)s Hz, as in the paper)")
@@ -144,7 +144,7 @@ def run(args: argparse.Namespace) -> int:
                                                  feedback=Feedback())
     elif switch == "cycle":
         initial_mode = motion.initial_mode if motion is not None else "drive"
-        operator = CyclingOperator(1.5, initial_mode=initial_mode)
+        operator = CyclingOperator(1.5, initial_mode=initial_mode, after_first_frame=True)
     else:
         initial_mode = motion.initial_mode if motion is not None else "drive"
         operator = ClickerOperator(initial_mode)
@@ -177,7 +177,7 @@ def run(args: argparse.Namespace) -> int:
     how = {"clicker": "press any key or the hat's switch: one press stops, a 1 s hold starts",
            "gesture": "a large head shake starts or pauses, a small one: the next mode",
            "speech": 'shake, then say "start" or "switch to drive|arm|wrist|gripper"; "stop" at any time',
-           "script": "the motion's script decides", "cycle": "start 1.5 s in, each shake: the next mode"}[switch]
+           "script": "the motion's script decides", "cycle": "start 1.5 s after the first usable frame, each shake: the next mode"}[switch]
     name = getattr(args, "prog_name", "hatlink teleop")  # hatlink monitor runs this too
     print(f"{name}: {args.source} → {args.robot} ({switch}: {how}); Ctrl-C stops", file=sys.stderr)
     if keys is not None:

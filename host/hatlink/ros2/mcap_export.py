@@ -5,7 +5,7 @@ The capture is read and fed through a fresh :class:`~hatlink.session.Session`
 re-runs one (:mod:`hatlink.rerun`): the capture's recorded decisions
 (``teleop`` events, written by ``hatlink demo`` and ``Session.run(record=...)``)
 drive it through a :class:`~hatlink.switching.RecordedOperator`; a capture
-without them gets the documented assumption (start 1 s in, each head shake
+without them gets the documented assumption (start 1 s after the first usable frame, each head shake
 selects the next mode).  The profile is the one given, else the one the
 capture's header names, else ``paper``.  An observer
 (:class:`McapObserver`) turns what the session sees and does into messages
@@ -113,7 +113,7 @@ class ExportResult:
     path: Path
     counts: dict[str, int]  #: messages per topic
     profile: str  #: the Teleop profile of the re-run
-    operator: str  #: "recorded" (the capture's decisions) or "assumed" (start at 1 s, shakes cycle modes)
+    operator: str  #: "recorded" (the capture's decisions) or "assumed" (start 1 s after the first usable frame, shakes cycle modes)
     frames_lost: int  #: frames the decoder found missing (sequence gaps)
     damage: str | None  #: where reading the capture stopped, if it was damaged
     first_ns: int = 0  #: log time of the first and last message

@@ -173,14 +173,34 @@ class RecordedOperator(_Queue):
             self.push(t, a, m)
 
 
-class CyclingOperator(_Queue):
-    """For a capture without decisions: start at ``start_s``, each shake → the next mode."""
+#: A frame is a usable head pose for :class:`CyclingOperator`'s start when its
+#: quaternion's norm is within this of 1 (the profiles' default ``quat_norm_tol``).
+_USABLE_NORM_TOL = 0.05
 
-    def __init__(self, start_s: float, initial_mode: str = "drive", speech_delay_s: float = 0.8) -> None:
+
+class CyclingOperator(_Queue):
+    """For a capture without decisions: start at ``start_s``, each shake → the next mode.
+
+    ``after_first_frame``: ``start_s`` counts from the first usable frame (no
+    sensor fault, a unit quaternion) instead of from session time 0, so a hat
+    that boots late, or a robot that takes seconds to open, does not put the
+    start before there is anything to calibrate on.
+    """
+
+    def __init__(self, start_s: float, initial_mode: str = "drive", speech_delay_s: float = 0.8,
+                 *, after_first_frame: bool = False) -> None:
         super().__init__()
-        self.push(start_s, "start")
+        self.start_s = start_s
+        self._waiting_for_frame = after_first_frame
+        if not after_first_frame:
+            self.push(start_s, "start")
         self._mode = initial_mode
         self.speech_delay_s = speech_delay_s
+
+    def on_frame(self, t_s: float, frame: "Frame") -> None:
+        if self._waiting_for_frame and not frame.sensor_fault and abs(frame.quat_norm - 1.0) <= _USABLE_NORM_TOL:
+            self._waiting_for_frame = False
+            self.push(t_s + self.start_s, "start")
 
     def on_shake(self, t_s: float, swing_deg: float = 0.0) -> None:
         self._mode = MODES[(MODES.index(self._mode) + 1) % len(MODES)]
@@ -188,5 +208,7 @@ class CyclingOperator(_Queue):
 
     def prompt(self, t_s: float) -> str | None:
         """Which mode the next shake selects."""
+        if self._waiting_for_frame:
+            return "waiting for the hat's first usable frame, then start"
         nxt = MODES[(MODES.index(self._mode) + 1) % len(MODES)]
         return f"shake your head: next mode ({nxt})"
