@@ -299,6 +299,26 @@ def test_a_refused_navigation_mode_is_a_robot_error_with_the_drivers_message(sta
     assert not robot.ros.is_open
 
 
+def test_a_joint_topic_nobody_reads_is_a_warning_at_open(stand_in, caplog):
+    """stretch_driver does not read the joint topic: with nothing listening there the user
+    is told at start-up that arm, wrist and gripper modes will move nothing."""
+    from hatlink.robots.ros2 import Ros2Robot
+    from hatlink.ros2.node import RosNode, RosOptions
+
+    robot = Ros2Robot(RosNode(RosOptions(domain_id=DOMAIN_ID)), joint_topic="/nobody/reads/this", stop_service=None)
+    with caplog.at_level("WARNING", logger="hatlink.robots.ros2"):
+        robot.open()
+        robot.close()
+    assert any("nothing subscribes to /nobody/reads/this" in r.getMessage() and "arm, wrist and gripper" in r.getMessage()
+               for r in caplog.records), [r.getMessage() for r in caplog.records]
+    caplog.clear()
+    robot = make_robot(stop_service=None)  # the stand-in reads the default joint topic
+    with caplog.at_level("WARNING", logger="hatlink.robots.ros2"):
+        robot.open()
+        robot.close()
+    assert not any("arm, wrist and gripper" in r.getMessage() for r in caplog.records)
+
+
 def test_services_can_be_left_out_and_the_default_qos_is_reliable_depth_1_volatile(stand_in):
     from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
 

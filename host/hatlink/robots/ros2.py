@@ -172,6 +172,12 @@ class Ros2Robot(Robot):
                                      "(is it homed? run stretch_robot_home.py) and start again")
                 log.info("%s: %s", self.navigation_service, msg)
                 self._wait_for_driver()
+            if self._joint_pub.get_subscription_count() < 1:
+                # stretch_driver itself does not read this topic (its joints take
+                # FollowJointTrajectory goals): say so before the user tries arm mode
+                log.warning("nothing subscribes to %s yet: in arm, wrist and gripper modes no joint will move "
+                            "unless a node of yours listens there (stretch_driver does not; for Stretch's "
+                            "joints use --robot stretch on the robot: docs/ros2.md)", self.joint_topic)
         except BaseException:
             self._release()
             raise
