@@ -168,7 +168,7 @@ function drawCamera(now) {
   $("camera-stale").hidden = !stale;
   $("camera-stale").textContent = view.images === 0 ? "CAMERA: NO IMAGE YET"
     : `CAMERA STALE: no image for ${age.toFixed(1)} s`;
-  $("camera-status").textContent = `camera: ${view.images} images` + (stale ? " (stale)" : " (live)");
+  $("camera-status").textContent = `camera: ${view.images} image${view.images === 1 ? "" : "s"}` + (stale ? " (stale)" : " (live)");
   $("camera-status").title = view.camera.source;
   document.body.dataset.cameraStale = stale ? "1" : "0";
   const img = $("camera-img");
