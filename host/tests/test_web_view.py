@@ -329,6 +329,43 @@ def test_a_local_camera_without_opencv_says_what_to_install(monkeypatch):
         open_camera("opencv:0").start()
 
 
+def test_a_local_camera_through_opencv_delivers_jpegs_and_says_when_images_stop(tmp_path, caplog):
+    """The OpenCV path for real: cv2.VideoCapture reads a video file exactly as it reads a
+    /dev/video device (the camera itself is the boundary); each image arrives as a JPEG of
+    the frame's content, and when images stop (the file ends, as an unplugged camera does)
+    the source says so and sends nothing more."""
+    import io
+
+    import cv2
+    from PIL import Image
+
+    path = tmp_path / "cam.avi"
+    w = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), 30.0, (160, 120))
+    assert w.isOpened()
+    for i in range(12):
+        w.write(np.full((120, 160, 3), 255 if i % 2 else 0, dtype=np.uint8))  # black, white, black, ...
+    w.release()
+    cam = open_camera(f"opencv:{path}")
+    assert isinstance(cam, OpenCvCamera)
+    got = []
+    cam.subscribe(got.append)
+    with caplog.at_level(logging.WARNING, logger="hatlink.live.camera"):
+        cam.max_hz = 100.0
+        with cam:
+            deadline = time.monotonic() + 10.0
+            while time.monotonic() < deadline and not any("no image from the camera" in r.getMessage() for r in caplog.records):
+                time.sleep(0.05)
+    assert len(got) == 12 and cam.images == 12
+    means = []
+    for img in got:
+        assert img.mime == "image/jpeg"
+        pic = Image.open(io.BytesIO(img.data))
+        assert pic.size == (160, 120)
+        means.append(float(np.asarray(pic.convert("L")).mean()))
+    assert [m > 128 for m in means] == [bool(i % 2) for i in range(12)]
+    assert any("no image from the camera" in r.getMessage() for r in caplog.records)
+
+
 # -- the server ------------------------------------------------------------------------------
 
 
