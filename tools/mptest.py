@@ -5,6 +5,7 @@
 # Imports each file, runs every function whose name starts with "test_",
 # and ends with a line "N passed, N failed".  Exit status 1 if any failed.
 
+import gc
 import sys
 
 try:
@@ -34,6 +35,10 @@ def run_file(path):
     names = sorted(n for n in dir(mod) if n.startswith("test_"))
     for name in names:
         fn = getattr(mod, name)
+        # each test starts on a heap swept of the last one's garbage: without it a test
+        # rig's one large buffer failed (MemoryError) after a long test, depending on
+        # nothing more than the checkout's path length (how the heap happened to fill)
+        gc.collect()
         try:
             fn()
         except Exception as e:  # report and go on
