@@ -259,8 +259,9 @@ class StreamingRecognizer:
         ep = self.endpointer
         for k in range(n):
             frame = buf[k * FRAME_SAMPLES : (k + 1) * FRAME_SAMPLES]
+            raw = frame.tobytes()
             was_open = ep.in_speech
-            what = ep.push(frame.tobytes(), bool(self._vad.is_speech(frame.tobytes())))
+            what = ep.push(raw, bool(self._vad.is_speech(raw)))
             if what == "start":
                 self._decoding = self.recognizer.begin()
                 self._decoding.feed(np.frombuffer(b"".join(ep.frames), dtype=np.int16))
