@@ -93,7 +93,6 @@ class Endpointer:
         self.end_frames = self._end_n  #: frames of silence that end an utterance
         self._pause_n = max(self._end_n, int(round(p.pause_s / FRAME_S)))
         self._max_n = max(1, int(round(p.max_utterance_s / FRAME_S)))
-        self.max_frames = self._max_n  #: an utterance is decided at this many frames
         self._min_n = max(1, int(round(p.min_speech_s / FRAME_S)))
         self.reset()
 
@@ -169,11 +168,16 @@ class Endpointer:
         Returns True when the utterance stays open (waiting up to
         ``pause_s`` for the rest), False when it is closed.
         """
-        if prefix and not self.waiting_pause and len(self.frames) < self._max_n:
+        if prefix and self.can_wait:
             self.waiting_pause = True
             return True
         self._close()
         return False
+
+    @property
+    def can_wait(self) -> bool:
+        """The open utterance may still wait for the rest of a command (it did not yet, and is not at ``max_utterance_s``)."""
+        return not self.waiting_pause and len(self.frames) < self._max_n
 
     def _close(self) -> None:
         self.frames = []
@@ -283,7 +287,7 @@ class StreamingRecognizer:
         if dec is None:  # pragma: no cover - an open utterance always has its decoding
             raise RuntimeError("an utterance ended that was never begun")
         decided = ep.frame_time(ep.next_index)
-        if not final and not ep.waiting_pause and len(ep.frames) < ep.max_frames:
+        if not final and ep.can_wait:  # else partial() could not change the answer
             command, heard = dec.partial()
             if command is None and _is_command_prefix(heard) and ep.decided(True):
                 # "switch to" and a pause: the utterance goes on (decoded as it comes)
