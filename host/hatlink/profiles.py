@@ -44,6 +44,7 @@ __all__ = [
     "builtin_profiles",
     "check_profile",
     "load_profile",
+    "next_mode",
     "profile_from_dict",
     "profile_to_toml",
     "save_profile",
@@ -55,6 +56,12 @@ __all__ = [
 ACTUATORS = ("base_translate", "base_rotate", "lift", "arm", "wrist_yaw", "wrist_pitch", "gripper")
 MODES = ("drive", "arm", "wrist", "gripper")
 AXES = ("pitch", "roll")
+
+
+def next_mode(mode: str, step: int = 1) -> str:
+    """The mode ``step`` places after ``mode`` in :data:`MODES`, cycling (-1: the one before)."""
+    return MODES[(MODES.index(mode) + step) % len(MODES)]
+
 
 #: Speed limits of Stretch (stretch_body nominal maxima, docs/architecture.md).  Every
 #: Command is clamped to these whatever a profile says.  base_rotate: the

@@ -33,7 +33,7 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 from ..errors import ConfigError
-from ..profiles import MODES
+from ..profiles import MODES, next_mode
 from .operators import Action, _Queue
 
 if TYPE_CHECKING:
@@ -185,8 +185,8 @@ class ClickerOperator(_Queue):
 
     def prompt(self, t_s: float) -> str | None:
         """The gestures and what each would do now; while counting, the presses so far."""
-        nxt = MODES[(MODES.index(self.mode) + 1) % len(MODES)]
-        prev = MODES[(MODES.index(self.mode) - 1) % len(MODES)]
+        nxt = next_mode(self.mode)
+        prev = next_mode(self.mode, -1)
         choices = f"1 stop, 2 next mode ({nxt}), 3 previous ({prev}), hold {self.clicks.hold_s:g} s: start"
         if self.clicks.counting:
             n = self.clicks.presses
@@ -211,7 +211,7 @@ class ClickerOperator(_Queue):
                 self.push(g.t_s, "stop")
             elif g.kind in ("double", "triple"):
                 step = 1 if g.kind == "double" else -1
-                self.mode = MODES[(MODES.index(self.mode) + step) % len(MODES)]
+                self.mode = next_mode(self.mode, step)
                 self.push(g.t_s, "mode", self.mode)
             else:  # hold
                 self.push(g.t_s, "start")

@@ -17,7 +17,7 @@ shake every 3 s.
 from __future__ import annotations
 
 from ..errors import ConfigError
-from ..profiles import MODES
+from ..profiles import MODES, next_mode
 from .operators import _Queue
 
 __all__ = ["GestureOperator", "LARGE_SWING_DEG"]
@@ -51,7 +51,7 @@ class GestureOperator(_Queue):
             self.running = not self.running
             self.push(t_s, "start" if self.running else "stop")
         elif self.running:
-            self.mode = MODES[(MODES.index(self.mode) + 1) % len(MODES)]
+            self.mode = next_mode(self.mode)
             self.push(t_s, "mode", self.mode)
         else:
             # Not started: a small shake cannot start the robot; close the switch.
@@ -61,5 +61,5 @@ class GestureOperator(_Queue):
         """What a small and a large head shake would do now."""
         if not self.running:
             return f"shake your head widely (over {self.large_swing_deg:g}°) to start"
-        nxt = MODES[(MODES.index(self.mode) + 1) % len(MODES)]
+        nxt = next_mode(self.mode)
         return f"small head shake: next mode ({nxt}); wide shake (over {self.large_swing_deg:g}°): pause"

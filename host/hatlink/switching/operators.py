@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING, Any, Iterable, Protocol, Tuple
 
-from ..profiles import MODES
+from ..profiles import Profile, next_mode
 
 if TYPE_CHECKING:
     from ..protocol import Frame
@@ -174,8 +174,8 @@ class RecordedOperator(_Queue):
 
 
 #: A frame is a usable head pose for :class:`CyclingOperator`'s start when its
-#: quaternion's norm is within this of 1 (the profiles' default ``quat_norm_tol``).
-_USABLE_NORM_TOL = 0.05
+#: quaternion's norm is within this of 1 (the profiles' default, as Teleop judges it).
+_USABLE_NORM_TOL = Profile.quat_norm_tol
 
 
 class CyclingOperator(_Queue):
@@ -203,12 +203,12 @@ class CyclingOperator(_Queue):
             self.push(t_s + self.start_s, "start")
 
     def on_shake(self, t_s: float, swing_deg: float = 0.0) -> None:
-        self._mode = MODES[(MODES.index(self._mode) + 1) % len(MODES)]
+        self._mode = next_mode(self._mode)
         self.push(t_s + self.speech_delay_s, "mode", self._mode)
 
     def prompt(self, t_s: float) -> str | None:
         """Which mode the next shake selects."""
         if self._waiting_for_frame:
             return "waiting for the hat's first usable frame, then start"
-        nxt = MODES[(MODES.index(self._mode) + 1) % len(MODES)]
+        nxt = next_mode(self._mode)
         return f"shake your head: next mode ({nxt})"
