@@ -25,7 +25,7 @@ from fakeble import FakeRadio
 from hatlink.cli import main
 from hatlink.errors import LinkError
 from hatlink.link import ble
-from test_link_ble import ADDR_A, ADDR_B, HAT, REPLY_BYTES, collect, fast, forever, frame_bytes, host_ready, pair_with
+from test_link_ble import ADDR_A, ADDR_B, HAT, REPLY_BYTES, collect, fast, forever, frame_bytes, host_ready, pair_with, wait_for
 
 
 def in_progress() -> BleakDBusError:
@@ -244,7 +244,7 @@ def test_every_connection_is_released_after_drops_and_a_failing_disconnect():
             for n in range(1, 4):
                 await collect(hat, 3)
                 p.drop_link()  # out of range for a moment; it advertises again
-                assert await _until(lambda: hat.stats.connects == n + 1)
+                assert await wait_for(lambda: hat.stats.connects == n + 1)
             assert radio.open_buses == 1  # only the live connection
             p.disconnect_error = failed("Operation failed")
             await collect(hat, 3)
@@ -252,15 +252,6 @@ def test_every_connection_is_released_after_drops_and_a_failing_disconnect():
         assert radio.open_buses == 0 and not p.connected
 
     asyncio.run(main_())
-
-
-async def _until(cond, timeout_s: float = 5.0) -> bool:
-    end = time.monotonic() + timeout_s
-    while time.monotonic() < end:
-        if cond():
-            return True
-        await asyncio.sleep(0.005)
-    return bool(cond())
 
 
 # ------------------------------------------------------- 6. the stall watchdog
@@ -274,10 +265,10 @@ def test_a_bluetoothd_crash_is_caught_by_the_stall_watchdog_and_reconnected():
             await collect(hat, 5)
             radio.bluetoothd_crash()  # bleak still says connected; nothing arrives
             t0 = time.monotonic()
-            assert await _until(lambda: hat.stats.losses == 1, 3.0)
+            assert await wait_for(lambda: hat.stats.losses == 1, 3.0)
             waited = time.monotonic() - t0
             assert 0.9 <= waited < 2.0  # the default watchdog: about 1 s
-            assert await _until(lambda: hat.state == "connected" and hat.stats.connects == 2)
+            assert await wait_for(lambda: hat.state == "connected" and hat.stats.connects == 2)
             assert len(await collect(hat, 5)) == 5
             assert p.connected
         assert radio.open_buses == 0
@@ -339,19 +330,19 @@ def test_a_clean_bluetoothd_restart_is_a_lost_link_the_robot_stops_and_it_reconn
             try:
                 await asyncio.sleep(0.4)
                 tele.start(time.monotonic())  # calibrated on the neutral head
-                assert await _until(lambda: ticks and ticks[-1][1], 2.0)  # tilted: the base drives
+                assert await wait_for(lambda: ticks and ticks[-1][1], 2.0)  # tilted: the base drives
                 t_restart = time.monotonic()
                 radio.bluetoothd_restart(down_s=1.0)
                 # reported at once by the disconnect (Connected=False), not by the 1 s watchdog
-                assert await _until(lambda: hat.stats.losses == 1, 0.5)
+                assert await wait_for(lambda: hat.stats.losses == 1, 0.5)
                 assert time.monotonic() - t_restart < 0.3
                 await asyncio.sleep(0.8)  # bluetoothd still down
                 assert hat.state != "closed" and hat.stats.connect_failures >= 1  # still trying
                 assert not p.connected and radio.bluetoothd_restarts == 1
-                assert await _until(lambda: hat.state == "connected" and hat.stats.connects == 2, 3.0)
+                assert await wait_for(lambda: hat.state == "connected" and hat.stats.connects == 2, 3.0)
                 t_back = time.monotonic()
                 assert t_back - t_restart >= 1.0  # not before the daemon was back
-                assert await _until(lambda: len(ticks) > 0 and ticks[-1][0] > t_back + 0.2, 2.0)
+                assert await wait_for(lambda: len(ticks) > 0 and ticks[-1][0] > t_back + 0.2, 2.0)
             finally:
                 for t in tasks:
                     t.cancel()
