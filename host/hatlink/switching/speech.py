@@ -149,15 +149,15 @@ class RecognizerParams:
     #: between words (synthetic or gated audio) upsets pocketsphinx's noise
     #: removal, a real microphone never gives it; fixed seed, so deterministic
     noise_floor: float = 30.0
-    #: the cepstral mean every utterance is normalised with (pocketsphinx
-    #: ``set_cmn``): decoding as the audio arrives cannot use the utterance's
-    #: own mean.  The mean of the tune split's utterances (docs/speech.md);
-    #: "" keeps the model's default (``cmninit``)
     #: when decoding as the audio came gives None, the whole utterance is decoded once
     #: more at its end, normalised with its own cepstral mean (``cmn batch``): slower
     #: (the decoding then waits for the end) but it rescues commands the fixed mean
     #: lost; its answer is taken when it is a command (docs/speech.md)
     whole_fallback: bool = True
+    #: the cepstral mean every utterance is normalised with (pocketsphinx
+    #: ``set_cmn``): decoding as the audio arrives cannot use the utterance's
+    #: own mean.  The mean of the tune split's utterances (docs/speech.md);
+    #: "" keeps the model's default (``cmninit``)
     cmn_init: str = "49.44,-10.66,-3.69,3.03,-8.15,-1.93,-4.10,-7.41,-3.50,-3.97,-1.26,-1.62,-1.98"
     decoder: tuple[tuple[str, Any], ...] = field(default=(("fwdflat", False),))  #: extra pocketsphinx options
 
