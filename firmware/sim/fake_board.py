@@ -2,6 +2,8 @@
 # watchdog, DotStar LED, USB serial, GPIO pin.  Run under MicroPython and
 # CPython.
 
+from fake_i2c import Prng
+
 
 class FakeADC:
     """machine.ADC on GPIO35: read_uv() returns the pin voltage for a
@@ -19,22 +21,14 @@ class FakeADC:
         self.battery_mv = battery_mv
         self.noise_lsb = noise_lsb
         self.reads = 0
-        self._s = seed or 0x9E3779B9
-
-    def _below(self, n):
-        x = self._s  # xorshift32, ints only (same on both interpreters)
-        x ^= (x << 13) & 0xFFFFFFFF
-        x ^= x >> 17
-        x ^= (x << 5) & 0xFFFFFFFF
-        self._s = x
-        return x % n
+        self._rng = Prng(seed)
 
     def read_uv(self):
         self.reads += 1
         uv = self.battery_mv * 1000 * 160 // 602
         n = self.noise_lsb
         if n > 0:
-            uv += (self._below(n + 1) + self._below(n + 1) - n) * self.LSB_UV
+            uv += (self._rng.below(n + 1) + self._rng.below(n + 1) - n) * self.LSB_UV
         return uv
 
 
