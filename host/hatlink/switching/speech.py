@@ -381,7 +381,7 @@ class Decoding:
         self._rng = np.random.default_rng(rec._rng_seed)  # the noise floor, the same for every utterance
         self._live = True
         self.frames = 0  #: samples fed so far
-        self._raw: list[bytes] = []  #: what was fed (noise floor added), for the whole-utterance fallback
+        self._raw: list[bytes] = []  #: what was fed (noise floor added), for the whole-utterance fallback (only with it)
         self.feed_s = 0.0  #: wall time spent in :meth:`feed` (s)
         t0 = time.perf_counter()
         with _WARP_LOCK:  # the warp's filterbank is built here, from process-wide statics
@@ -407,7 +407,8 @@ class Decoding:
                 noise = self._rng.standard_normal(len(x)) * self._rec.params.noise_floor
                 x = np.clip(x + noise, -32768, 32767).astype(np.int16)
             raw = x.tobytes()
-            self._raw.append(raw)
+            if self._rec.params.whole_fallback:
+                self._raw.append(raw)  # kept only for the fallback
             for dec in self._decs:
                 dec.process_raw(raw, False, False)
             self.frames += len(x)
