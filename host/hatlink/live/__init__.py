@@ -7,28 +7,7 @@ the safety gate produce, so no view can disagree with what the robot is told.
 See docs/live-view.md.
 """
 
-from .state import (
-    ACTUATOR_WORDS,
-    STATES,
-    TILT_WORDS,
-    ActuatorView,
-    AxisView,
-    GateView,
-    LinkView,
-    LiveState,
-    LiveStateObserver,
-    direction_label,
-)
+from . import state
+from .state import *  # noqa: F403 - the package's names are the state module's
 
-__all__ = [
-    "ACTUATOR_WORDS",
-    "STATES",
-    "TILT_WORDS",
-    "ActuatorView",
-    "AxisView",
-    "GateView",
-    "LinkView",
-    "LiveState",
-    "LiveStateObserver",
-    "direction_label",
-]
+__all__ = list(state.__all__)
