@@ -135,6 +135,16 @@ def domain_id(offset: int) -> int:
     return DOMAIN_BASE + offset
 
 
+def poll(cond, timeout_s: float) -> bool:
+    """Wait until ``cond()`` is true (True) or ``timeout_s`` (s, monotonic) passes (False), checking every 20 ms."""
+    end = time.monotonic() + timeout_s
+    while not cond():
+        if time.monotonic() > end:
+            return False
+        time.sleep(0.02)
+    return True
+
+
 class StandIn:
     """Runs this file in another process and collects what it reports (a list of dicts)."""
 

@@ -22,7 +22,7 @@ try:
 except ImportError:  # a failure, never a skip
     rclpy = None
 
-from ros2_stand_in import domain_id  # noqa: E402
+from ros2_stand_in import domain_id, poll  # noqa: E402
 
 from hatlink import Session
 from hatlink.errors import RobotError
@@ -132,17 +132,6 @@ def run(stand_in, url, mode="drive", *, on_tick=None, robot=None, raises=None):
         20.0,
     ), "the stand-in did not get every command and the stop"
     return robot, ticks, mark
-
-
-def poll(cond, timeout_s: float) -> bool:
-    import time
-
-    end = time.monotonic() + timeout_s
-    while not cond():
-        if time.monotonic() > end:
-            return False
-        time.sleep(0.02)
-    return True
 
 
 def twists(stand_in, mark):

@@ -23,7 +23,7 @@ try:
 except ImportError:  # a failure, never a skip
     rclpy = None
 
-from ros2_stand_in import domain_id  # noqa: E402
+from ros2_stand_in import domain_id, poll  # noqa: E402
 
 from hatlink import Session
 from hatlink.protocol import Frame
@@ -63,15 +63,6 @@ def ros_node(**kw):
     from hatlink.ros2.node import RosNode, RosOptions
 
     return RosNode(RosOptions(domain_id=DOMAIN_ID, **kw))
-
-
-def poll(cond, timeout_s: float) -> bool:
-    end = time.monotonic() + timeout_s
-    while not cond():
-        if time.monotonic() > end:
-            return False
-        time.sleep(0.02)
-    return True
 
 
 def changes(seq):
