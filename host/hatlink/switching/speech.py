@@ -276,6 +276,12 @@ class CommandRecognizer:
     def _decoders(self) -> list[Any]:
         return [self._lm_dec, *self._warp_decs, *([self._fsg_dec] if self._fsg_dec is not None else []), *self._ss_decs]
 
+    def _split(self, texts: list[str]) -> tuple[str, list[str], str, list[str]]:
+        """(language model, warps, grammar or "", start check) of texts in :meth:`_decoders`' order."""
+        nw = len(self._warp_decs)
+        g = 1 + nw + (self._fsg_dec is not None)
+        return texts[0], texts[1 : 1 + nw], texts[1 + nw] if self._fsg_dec is not None else "", texts[g:]
+
     def _decide(self, text: str, gtext: str, wtexts: list[str], ss_texts: list[str]) -> tuple[Optional[str], str]:
         """(the command or None, what was heard) from each decoder's text (the module docstring's rules)."""
         command = text if text in COMMANDS else None
@@ -423,10 +429,9 @@ class Decoding:
         """
         self._check()
         rec = self._rec
-        texts = [_words(dec.hyp()) for dec in self._decs]
-        nw = len(rec._warp_decs)
-        gtext = texts[1 + nw] if rec._fsg_dec is not None else ""
-        return rec._decide(texts[0], gtext, texts[1 : 1 + nw], [])
+        # the start check's decoders are last; their hypotheses are not needed here
+        text, wtexts, gtext, _ = rec._split([_words(dec.hyp()) for dec in self._decs[: len(self._decs) - len(rec._ss_decs)]])
+        return rec._decide(text, gtext, wtexts, [])
 
     def finish(self) -> Decoded:
         """The end of the utterance: the decision (``decode_s`` is this call's wall time)."""
@@ -440,11 +445,8 @@ class Decoding:
             dec.end_utt()
             texts.append(_words(dec.hyp()))
         rec = self._rec
-        nw = len(rec._warp_decs)
-        text, wtexts = texts[0], texts[1 : 1 + nw]
-        rest = texts[1 + nw :]
-        gtext = rest.pop(0) if rec._fsg_dec is not None else ""
-        command, text = rec._decide(text, gtext, wtexts, rest)
+        text, wtexts, gtext, ss_texts = rec._split(texts)
+        command, text = rec._decide(text, gtext, wtexts, ss_texts)
         if command is None and rec.params.whole_fallback and self._raw:
             command, whole_text, whole_g = rec._decode_whole(b"".join(self._raw))
             if command is not None:
