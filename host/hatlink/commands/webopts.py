@@ -6,11 +6,10 @@ from __future__ import annotations
 import argparse
 from typing import TYPE_CHECKING
 
+from ..live.web import ALL_INTERFACES, DEFAULT_PORT  # stdlib only at import: websockets is imported when serving
+
 if TYPE_CHECKING:
     from ..live.web import WebView
-
-#: ``--web`` without a port (the same as hatlink.live.web.DEFAULT_PORT, without importing it)
-DEFAULT_PORT = 8765
 
 
 def _port(text: str) -> int:
@@ -60,7 +59,7 @@ def start_web(args: argparse.Namespace) -> "WebView | None":
     import sys
 
     where = web.url
-    if web.host in ("", "0.0.0.0", "::"):
+    if web.host in ALL_INTERFACES:
         where += f" (from a tablet: http://<this computer's address>:{web.port}/)"
     print(f"hatlink: the live view is at {where}" + (f" (camera {cam.spec})" if cam is not None else ""),
           file=sys.stderr)

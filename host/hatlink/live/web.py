@@ -47,7 +47,7 @@ if TYPE_CHECKING:
 
 log = logging.getLogger(__name__)
 
-__all__ = ["DEFAULT_PORT", "LOCAL_HOSTS", "WebView", "require_websockets"]
+__all__ = ["ALL_INTERFACES", "DEFAULT_PORT", "LOCAL_HOSTS", "WebView", "require_websockets"]
 
 #: ``--web`` without a port.
 DEFAULT_PORT = 8765
@@ -56,6 +56,8 @@ DEFAULT_PORT = 8765
 POLL_S = 0.02
 #: Bind addresses that only this computer can reach (no warning).
 LOCAL_HOSTS = ("127.0.0.1", "localhost", "::1")
+#: Bind addresses that mean every interface (the page's address is then this computer's).
+ALL_INTERFACES = ("", "0.0.0.0", "::")
 WEB_HINT = "pip install 'hatlink[web]' (or pip install -e '.[web]' in a checkout)"
 
 #: Files under /static/ and their content types (nothing else is served).
@@ -143,7 +145,7 @@ class WebView:
     def url(self) -> str:
         """The page's address (for this computer when bound to all interfaces)."""
         host = self.host
-        if host in ("", "0.0.0.0", "::"):
+        if host in ALL_INTERFACES:
             host = "127.0.0.1"
         if ":" in host:
             host = f"[{host}]"
