@@ -127,7 +127,7 @@ def test_the_audio_is_decoded_as_it_comes_and_only_the_decision_waits_for_the_en
     for i in range(0, len(mono), 661):  # 30 ms at 22 050 Hz
         utts += s.feed(mono[i : i + 661])
         if s._decoding is not None:
-            fed.append(s._decoding.frames)
+            fed.append(s._decoding.samples)
     utts += s.finish()
     assert [u.command for u in utts if u.command] == [want]
     # the decoder had the utterance's audio before its end, frame by frame

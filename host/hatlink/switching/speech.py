@@ -386,7 +386,7 @@ class Decoding:
         self._decs = rec._decoders()
         self._rng = np.random.default_rng(rec._rng_seed)  # the noise floor, the same for every utterance
         self._live = True
-        self.frames = 0  #: samples fed so far
+        self.samples = 0  #: samples fed so far (16 kHz)
         self._raw: list[bytes] = []  #: what was fed (noise floor added), for the whole-utterance fallback (only with it)
         self.feed_s = 0.0  #: wall time spent in :meth:`feed` (s)
         t0 = time.perf_counter()
@@ -417,7 +417,7 @@ class Decoding:
                 self._raw.append(raw)  # kept only for the fallback
             for dec in self._decs:
                 dec.process_raw(raw, False, False)
-            self.frames += len(x)
+            self.samples += len(x)
         self.feed_s += time.perf_counter() - t0
 
     def partial(self) -> tuple[Optional[str], str]:
