@@ -409,8 +409,8 @@ class Session:
         self.hat = hat
         transport = hat.transport
         realtime = bool(transport.realtime)
-        mono0, wall0 = clock(), time.time()
-        origin = [wall0 if realtime else math.nan]  # host (Unix) time of session time 0
+        mono0 = math.nan  # the clock at session time 0: set once the robot is open (below)
+        origin = [math.nan]  # host (Unix) time of session time 0
         counted = [0, 0]  # frames the link's decoder found lost so far; the "session" event written
         closed = asyncio.Event()
         user_on_event = self.on_event
@@ -473,9 +473,9 @@ class Session:
         # session time 0 is when the robot is ready and the link starts: a robot that
         # takes seconds to open (stretch_body's start-up, a ROS service) must not use up
         # the time a script or the user gives from the start
-        mono0, wall0 = clock(), time.time()
+        mono0 = clock()
         if realtime:
-            origin[0] = wall0
+            origin[0] = time.time()
         try:
             await hat.start()
             while not closed.is_set():
