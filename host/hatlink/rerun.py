@@ -25,7 +25,7 @@ from .profiles import MODES
 from .session import Session, SessionRecord
 from .switching import ACTIONS, Action, CyclingOperator, Operator, RecordedOperator
 
-__all__ = ["CaptureDecisions", "capture_decisions", "operator_for", "session_from_capture"]
+__all__ = ["CaptureDecisions", "capture_decisions", "feed_record", "operator_for", "session_from_capture"]
 
 
 @dataclass
@@ -108,6 +108,16 @@ def operator_for(decisions: CaptureDecisions, speech_delay_s: float = 0.8) -> Op
                            after_first_frame=True)
 
 
+def feed_record(session: Session, record: Any, origin_s: float) -> None:
+    """One capture record into ``session``: a data chunk is fed at session time
+    ``host_time_s - origin_s`` (s); a ``connected`` event after frames starts a
+    new byte stream (docs/capture-format.md).  Other events change nothing."""
+    if record.kind == "data":
+        session.feed(record.host_time_s - origin_s, record.data)
+    elif record.event.get("event") == "connected" and session.decoder.stats.frames:
+        session.decoder.reset()
+
+
 def session_from_capture(path: str | Path, *, profile: Any = None, warn: bool = True) -> tuple[Session, SessionRecord]:
     """Feed a capture through a fresh Session, applying its recorded decisions.
 
@@ -125,10 +135,7 @@ def session_from_capture(path: str | Path, *, profile: Any = None, warn: bool = 
     operator = operator_for(dec)
     session = Session(operator=operator, profile=profile if profile is not None else dec.profile, initial_mode=dec.initial_mode)
     for r in records:
-        if r.kind == "data":
-            session.feed(r.host_time_s - dec.origin_s, r.data)
-        elif r.event.get("event") == "connected" and session.decoder.stats.frames:
-            session.decoder.reset()
+        feed_record(session, r, dec.origin_s)
     session.finish()
     title = f"{Path(path).name} — {reader.header.url or reader.header.transport}"
     if not dec.actions:

@@ -40,7 +40,7 @@ from std_msgs.msg import String, UInt8MultiArray
 from .. import __version__
 from ..errors import CaptureError
 from ..protocol import Frame, encode
-from ..rerun import capture_decisions, operator_for
+from ..rerun import capture_decisions, feed_record, operator_for
 from ..safety import GatedCommand
 from ..session import Session, SessionObserver
 from ..teleop import Command
@@ -348,12 +348,9 @@ def export_capture(
             for i, r in enumerate(records):
                 if r.kind == "data":
                     obs.receive_time_s = r.host_time_s
-                    session.feed(r.host_time_s - dec.origin_s, r.data)
-                else:
+                feed_record(session, r, dec.origin_s)  # as `hatlink plot` re-runs it
+                if r.kind != "data":
                     name = r.event.get("event")
-                    if name == "connected":
-                        if session.decoder.stats.frames:
-                            session.decoder.reset()  # a new byte stream (docs/capture-format.md)
                     obs.capture_event(r.host_time_s, r.event)
                     if name in LINK_STATES:
                         obs.link_state(r.host_time_s, LINK_STATES[name])
