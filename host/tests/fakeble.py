@@ -297,17 +297,9 @@ class FakeRadio:
     def bluetoothd_crash(self) -> None:
         """bluetoothd dies and restarts: every LE link drops at the kernel;
         clients get no D-Bus signal and still say they are connected."""
-        for p in self.peripherals:
-            c = p.client
-            if c is None:
-                continue
-            if p._task is not None:
-                p._task.cancel()
-                p._task = None
-            p.client = None
-            if not isinstance(c, HeldLink):
-                c.encrypted = False
-                c.notify_callbacks.clear()  # bleak still says connected
+        for c in self._cut_links():
+            c.encrypted = False
+            c.notify_callbacks.clear()  # bleak still says connected
 
     def bluetoothd_restart(self, down_s: float = 1.0) -> None:
         """A clean restart of bluetoothd (see the module docstring): links
@@ -315,6 +307,14 @@ class FakeRadio:
         ``down_s`` seconds there is no adapter."""
         self.bluetoothd_restarts += 1
         self.daemon_up = False
+        for c in self._cut_links():
+            c.lose()  # Connected=False first (flushed before InterfacesRemoved)
+        asyncio.get_running_loop().call_later(down_s, self._daemon_back)
+
+    def _cut_links(self) -> list[Any]:
+        """Every LE link ends on the hats' side (their programs stop); returns
+        the live clients that held one (not the links BlueZ alone held)."""
+        clients = []
         for p in self.peripherals:
             c = p.client
             if c is None:
@@ -324,14 +324,15 @@ class FakeRadio:
                 p._task.cancel()
                 p._task = None
             if not isinstance(c, HeldLink):
-                c.lose()  # Connected=False first (flushed before InterfacesRemoved)
-        asyncio.get_running_loop().call_later(down_s, self._daemon_back)
+                clients.append(c)
+        return clients
 
     def _daemon_back(self) -> None:
         self.daemon_up = True  # adapter registered again, bonds reloaded, powered
 
-    def _no_daemon_error(self) -> BleakBluetoothNotAvailableError:
-        # bleak 3.1 manager.get_default_adapter once InterfacesRemoved took the adapter
+    def _no_adapter_error(self) -> BleakBluetoothNotAvailableError:
+        # bleak 3.1 manager.get_default_adapter with no adapter (none, or
+        # InterfacesRemoved took it while bluetoothd restarts)
         return BleakBluetoothNotAvailableError(
             "No Bluetooth adapters found.", BleakBluetoothNotAvailableReason.NO_BLUETOOTH
         )
@@ -365,12 +366,8 @@ class FakeRadio:
                 self._task: asyncio.Task | None = None
 
             async def start(self) -> None:
-                if not radio.available:
-                    raise BleakBluetoothNotAvailableError(
-                        "No Bluetooth adapters found.", BleakBluetoothNotAvailableReason.NO_BLUETOOTH
-                    )
-                if not radio.daemon_up:
-                    raise radio._no_daemon_error()
+                if not (radio.available and radio.daemon_up):
+                    raise radio._no_adapter_error()
                 if not radio.powered:  # BlueZ src/adapter.c start_discovery: btd_error_not_ready
                     raise BleakDBusError("org.bluez.Error.NotReady", ["Resource Not Ready"])
                 if radio.scan_errors:
@@ -705,12 +702,8 @@ class FakeRadio:
         class FakeAdapter(BaseBleakAdapter):
             @classmethod
             async def get(cls, **kwargs: Any) -> "FakeAdapter":
-                if not radio.daemon_up:
-                    raise radio._no_daemon_error()
-                if not radio.available:
-                    raise BleakBluetoothNotAvailableError(
-                        "No Bluetooth adapters found.", BleakBluetoothNotAvailableReason.NO_BLUETOOTH
-                    )
+                if not (radio.available and radio.daemon_up):
+                    raise radio._no_adapter_error()
                 return cls()
 
             async def get_connected_devices(self, service_uuids: frozenset[str]) -> list[BLEDevice]:
