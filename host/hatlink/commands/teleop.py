@@ -14,6 +14,7 @@ import sys
 import threading
 from typing import Any, TextIO
 
+from ..robots import ROBOTS
 from .linkopts import add_link_options, link_url
 from .ros2opts import add_ros2_options, ros2_from_args
 from .webopts import add_web_options, start_web
@@ -34,7 +35,7 @@ def register(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> None
         ),
     )
     p.add_argument("source", help="link URL, e.g. ble:HAT-1A2B, serial:/dev/ttyUSB0, sim:blanket")
-    p.add_argument("--robot", choices=("stretch", "sim", "print", "ros2"), default="sim",
+    p.add_argument("--robot", choices=ROBOTS, default="sim",
                    help="stretch: a Hello Robot Stretch through stretch_body (run it on the robot); sim: the "
                    "kinematic Stretch; print: a line per command, for dry runs; ros2: stretch_driver on ROS 2 "
                    "(/stretch/cmd_vel, docs/ros2.md) (default: %(default)s)")
@@ -216,8 +217,7 @@ def run(args: argparse.Namespace) -> int:
             ros.close()
         if tty and not args.quiet and not args.monitor:
             print(file=sys.stderr)
-    told = "no real robot moved" if name == "hatlink monitor" else "the robot was told to stop"
-    print(f"{name}: stopped ({ended}); {told}. "
+    print(f"{name}: stopped ({ended}); the robot was told to stop. "
           f"{session.gate.interventions} gate interventions, {len(session.mode_switches)} mode switches"
           + (f"; capture {args.record}" if args.record else ""), file=sys.stderr)
     if isinstance(robot, SimStretch):
