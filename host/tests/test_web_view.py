@@ -157,6 +157,22 @@ def test_the_dot_moves_with_the_tilt_and_marks_what_that_tilt_does(page):
         feed.session.finish()
 
 
+def test_a_tilt_while_not_active_is_never_marked_as_driving(page):
+    # the terminal's twin: test_monitor_terminal.py::test_a_tilt_while_not_active_never_reads_as_motion
+    with WebView(0) as web:
+        feed = Feed(web, mode="arm")
+        feed.hold(1.5)
+        page.goto(web.url)
+        feed.hold(0.5, pitch=-50.0)  # lift up at full speed
+        expect(page.locator("#label-pitch-neg")).to_have_class(re.compile(r"\bnow\b"))
+        feed.session.advance(feed.i * 0.05 + 3.0)  # no frames: stale, the last sample is still the tilt
+        assert feed.live.latest.state == "stale" and feed.live.latest.pitch.drive == -1.0
+        expect(page.locator("#state")).to_have_attribute("data-state", "stale")
+        expect(page.locator(".dir.now")).to_have_count(0)
+        expect(page.locator("#label-pitch-neg .what")).to_have_text("lift up")
+        feed.session.finish()
+
+
 def test_the_page_reconnects_by_itself_after_a_server_restart(page):
     web = WebView(0).start()
     port = web.port

@@ -69,10 +69,12 @@ function drawDiagram(st) {
     const y = Math.max(-lim, Math.min(lim, -p.deviation_deg));
     dot.setAttribute("cx", x.toFixed(2)); dot.setAttribute("cy", y.toFixed(2));
   }
-  setLabel("label-pitch-pos", p.label_pos, p.drive > 0);
-  setLabel("label-pitch-neg", p.label_neg, p.drive < 0);
-  setLabel("label-roll-pos", r.label_pos, r.drive > 0);
-  setLabel("label-roll-neg", r.label_neg, r.drive < 0);
+  // only an active Teleop drives: a tilt while stale, switching, idle... moves nothing (as in the terminal view)
+  const driving = st.state === "active";
+  setLabel("label-pitch-pos", p.label_pos, driving && p.drive > 0);
+  setLabel("label-pitch-neg", p.label_neg, driving && p.drive < 0);
+  setLabel("label-roll-pos", r.label_pos, driving && r.drive > 0);
+  setLabel("label-roll-neg", r.label_neg, driving && r.drive < 0);
   $("readout").textContent = have
     ? `pitch ${fmtDeg(p.deviation_deg)} · roll ${fmtDeg(r.deviation_deg)}` + (st.calibrated ? "" : " (not calibrated)")
     : "no head data yet";
