@@ -12,11 +12,12 @@ import numpy as np
 from rich.console import Console
 
 from hatlink.live import LiveStateObserver
-from hatlink.live.terminal import BAR_HALF, LiveMonitor, TerminalView, render, tilt_scale
+from hatlink.live.terminal import BAR_HALF, STATE_STYLE, LiveMonitor, TerminalView, render, tilt_scale
 from hatlink.orientation import euler_to_quat
 from hatlink.protocol import FLAG_BUTTON, FLAG_LOW_BATTERY, FLAG_SENSOR_FAULT, Frame
 from hatlink.session import Session
 from hatlink.switching import ClickerOperator, ScriptedOperator
+from hatlink.teleop import STATES
 
 
 def frame(i: int, pitch: float = 0.0, roll: float = 0.0, *, flags: int = 0, calib: int = 0xFF) -> Frame:
@@ -98,6 +99,12 @@ def test_stale_data_shows_as_stale():
     assert re.search(r"last frame 1\.55 s ago \(STALE\)", out)
     assert "holding the robot still: stale" in out
     assert "█" not in line_with(out, "base_translate", "m/s")
+
+
+def test_every_teleop_state_has_its_words_and_symbol():
+    # a state Teleop gains without an entry here would show as "?" in the view
+    assert set(STATE_STYLE) == set(STATES)
+    assert len({sym + words for sym, words, _ in STATE_STYLE.values()}) == len(STATES)
 
 
 def test_a_tilt_while_not_active_never_reads_as_motion():

@@ -38,6 +38,7 @@ from ..robots.printer import UNITS, PrintRobot
 from ..robots.sim import SimStretch
 from ..session import SessionObserver
 from ..switching.operators import switch_prompt
+from ..teleop import STATES  # every state a LiveState can carry (Teleop's own; docs/teleop.md)
 
 if TYPE_CHECKING:
     from ..protocol import Frame
@@ -58,8 +59,6 @@ __all__ = [
     "direction_label",
 ]
 
-#: Every state a LiveState can carry (Teleop's states; docs/teleop.md).
-STATES = ("idle", "calibrating", "active", "switching", "stopped", "stale", "fault")
 
 #: What a positive / negative velocity of each actuator does, in the user's words
 #: (signs as in :data:`hatlink.profiles.ACTUATORS`).  The one table every view uses.
