@@ -191,6 +191,24 @@ def test_the_gates_intervention_is_an_error_in_diagnostics():
     assert {kv.key: kv.value for kv in gate.values}["zeroed_stale"] == "2"
 
 
+def test_a_gate_intervention_publishes_diagnostics_with_its_reason_at_once(stand_in):
+    """Session._command emits "gate" before it keeps the command (session.py), so the
+    diagnostics sent at the intervention must take ``blocked`` from the event, not from the
+    session's previous command (here none: a fresh session)."""
+    from hatlink.ros2.hat_topics import HatTopics
+    from hatlink.switching import ScriptedOperator
+
+    sess = Session(operator=ScriptedOperator(0.5, []))
+    with HatTopics(ros_node()).attach(sess) as topics:
+        assert poll(lambda: topics._pubs["/diagnostics"].get_subscription_count() >= 1, 10.0)
+        mark = stand_in.mark()
+        topics.on_event(2.5, "gate", {"reason": "stale", "teleop_state": "active"})
+        assert stand_in.wait(lambda lines: any(x.get("topic") == "diagnostics" for x in lines[mark:]), 10.0)
+    gate = {st["name"]: st for st in stand_in.since(mark, "diagnostics")[0]["status"]}["hatlink: safety gate"]
+    assert gate["values"]["blocked"] == "stale"
+    assert gate["values"]["interventions"] == "0" and gate["level"] == 0  # the session's own counter: untouched
+
+
 # --- network safety ------------------------------------------------------------------------------
 
 def test_the_discovery_range_reaches_rcl(stand_in):

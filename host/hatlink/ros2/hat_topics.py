@@ -109,7 +109,8 @@ class HatTopics(SessionObserver):
             return
         try:
             if self.session is not None:
-                self._diagnostics(None)
+                last = self.session.last_command
+                self._diagnostics(None, last.blocked if last is not None else None)
         finally:
             pubs, self._pubs = self._pubs, {}
             if self.ros.is_open:
@@ -149,20 +150,21 @@ class HatTopics(SessionObserver):
             self._publish(STATE, state_msg(command.state))
         if self._next_diag is None or t_s >= self._next_diag:
             self._next_diag = t_s + self.diagnostics_period_s
-            self._diagnostics(t_s, gated)
+            self._diagnostics(t_s, gated.blocked)
 
     def on_event(self, t_s: float, name: str, info: dict[str, Any]) -> None:
-        if name == "gate":
-            self._diagnostics(t_s)
+        if name == "gate":  # emitted before the session keeps the command: its reason is the event's
+            self._diagnostics(t_s, info.get("reason"))
 
-    def _diagnostics(self, t_s: float | None, gated: "GatedCommand | None" = None) -> None:
+    def _diagnostics(self, t_s: float | None, blocked: str | None) -> None:
+        """Health now (session time ``t_s``, None: the session's own); ``blocked``: why the
+        latest command was held at zero (None: it passed)."""
         from .messages import DIAGNOSTICS, diagnostics_msg
 
         s = self.session
         if s is None or not self._pubs:
             return
         hat, f = s.hat, s.last_frame
-        g = gated if gated is not None else s.last_command
         status = hat.status if hat is not None else (s.status[-1][1] if s.status else None)
         now = t_s if t_s is not None else s.time_s
         msg = diagnostics_msg(
@@ -176,6 +178,6 @@ class HatTopics(SessionObserver):
             sensor_fault=bool(f is not None and f.sensor_fault),
             interventions=s.gate.interventions,
             by_reason=dict(s.gate.by_reason),
-            blocked=g.blocked if g is not None else None,
+            blocked=blocked,
         )
         self._publish(DIAGNOSTICS, msg)
