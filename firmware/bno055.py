@@ -468,6 +468,14 @@ class BNO055:
         self._read_job(SYS_CLK_STATUS, self._b1)
         return self._b1[0] & 1
 
+    def _clock_settled(self):
+        """Job part: wait until SYS_CLK_STATUS shows no clock switch under
+        way, CLOCK_MS at most."""
+        c = self._clock
+        t0 = c.ticks_ms()
+        while self._clock_switching() and c.ticks_diff(c.ticks_ms(), t0) < CLOCK_MS:
+            yield SETTLE_MS
+
     def _select_crystal(self):
         """Job part: select the external 32 kHz crystal (datasheet 4.3.63:
         only while SYS_CLK_STATUS bit 0 is 0) and check that it took:
@@ -475,17 +483,12 @@ class BNO055:
         back (the check from Bosch's forum).  A board without the crystal
         fails it; then crystal = False and the chip is reset onto its
         internal oscillator (its fusion outputs zeros otherwise)."""
-        c = self._clock
-        t0 = c.ticks_ms()
-        while self._clock_switching() and c.ticks_diff(c.ticks_ms(), t0) < CLOCK_MS:
-            yield SETTLE_MS
+        for w in self._clock_settled():
+            yield w
         self._write_job(SYS_TRIGGER, TRIGGER_EXT_CLOCK)
         yield SETTLE_MS
-        t0 = c.ticks_ms()
-        while self._clock_switching():
-            if c.ticks_diff(c.ticks_ms(), t0) >= CLOCK_MS:
-                break
-            yield SETTLE_MS
+        for w in self._clock_settled():
+            yield w
         if not self._clock_switching() and self._read_trigger() & TRIGGER_EXT_CLOCK:
             return
         self.crystal = False
