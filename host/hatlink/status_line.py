@@ -14,8 +14,6 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
-from .robots.printer import UNITS
-
 if TYPE_CHECKING:
     from .session import Session
 
@@ -23,23 +21,24 @@ __all__ = ["status_line"]
 
 
 def status_line(session: "Session") -> str:
-    """The status of ``session`` now, as one line (no newline)."""
-    parts = [f"{max(session.time_s, 0.0):6.1f} s"]
-    hat = session.hat
-    parts.append(f"link {hat.state if hat is not None else 'none'}")
-    cmd = session.last_teleop
-    parts.append(f"{session.teleop.mode} {cmd.state if cmd is not None else session.teleop.state}")
-    f = session.last_frame
-    if f is not None:
-        parts.append(f"calib {f.calib_sys}/{f.calib_gyro}/{f.calib_accel}/{f.calib_mag}")
-    g = session.last_command
-    moving = [(a, v) for a, v in g.velocities.items() if v != 0.0] if g is not None else []
-    parts.append("  ".join(f"{a} {v:+.3f} {UNITS[a]}" for a, v in moving) if moving else "still")
-    gate = f"gate {session.gate.interventions}"
-    if g is not None and g.blocked is not None and cmd is not None and cmd.state == "active":
-        gate += f" (holding: {g.blocked})"
+    """The status of ``session`` now, as one line (no newline).
+
+    Read from the same :class:`hatlink.live.LiveState` the live views draw,
+    so the line cannot disagree with them or with what the robot was told.
+    """
+    from .live.state import LiveState
+
+    s = LiveState.from_session(session)
+    link = s.link
+    parts = [f"{max(s.t_s, 0.0):6.1f} s", f"link {link.state or 'none'}", f"{s.mode} {s.state}"]
+    if link.calib is not None:
+        parts.append("calib " + "/".join(map(str, link.calib)))
+    moving = [a for a in s.actuators if a.velocity != 0.0]
+    parts.append("  ".join(f"{a.name} {a.velocity:+.3f} {a.unit}" for a in moving) if moving else "still")
+    gate = f"gate {s.gate.interventions}"
+    if s.gate.holding is not None and s.state == "active":
+        gate += f" (holding: {s.gate.holding})"
     parts.append(gate)
-    if hat is not None and hat.status is not None:
-        mv = hat.status.battery_mv
-        parts.append(f"battery {mv} mV" if mv else "battery not measured")
+    if session.hat is not None and link.battery_mv is not None:
+        parts.append(f"battery {link.battery_mv} mV" if link.battery_mv else "battery not measured")
     return "  ".join(parts)
