@@ -45,6 +45,7 @@ from ..safety import GatedCommand
 from ..session import Session, SessionObserver
 from ..teleop import Command
 from . import messages as m
+from .hat_topics import DIAGNOSTICS_PERIOD_S  # the live topics' period: a file carries what the graph did
 from .schemas import full_definition
 
 log = logging.getLogger(__name__)
@@ -90,9 +91,6 @@ TOPICS: dict[str, str] = {
     GATE: "std_msgs/msg/String",
     m.DIAGNOSTICS: "diagnostic_msgs/msg/DiagnosticArray",
 }
-
-#: session seconds between two /diagnostics messages (and one at every intervention)
-DIAGNOSTICS_PERIOD_S = 1.0
 
 #: capture event → the link's state it starts (for /diagnostics)
 LINK_STATES = {"connected": "connected", "lost": "lost", "end": "ended"}
