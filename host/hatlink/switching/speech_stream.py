@@ -90,7 +90,6 @@ class Endpointer:
         self.params = p = params if params is not None else EndpointParams()
         self._pre_n = max(0, int(round(p.preroll_s / FRAME_S)))
         self._end_n = max(1, int(round(p.end_silence_s / FRAME_S)))
-        self.end_frames = self._end_n  #: frames of silence that end an utterance
         self._pause_n = max(self._end_n, int(round(p.pause_s / FRAME_S)))
         self._max_n = max(1, int(round(p.max_utterance_s / FRAME_S)))
         self._min_n = max(1, int(round(p.min_speech_s / FRAME_S)))
