@@ -245,6 +245,20 @@ def test_link_health_on_a_simulated_hat_with_a_dropped_link():
     assert math.isfinite(st.t_s) and st.t_s > 7.0
 
 
+def test_frames_lost_counts_every_gap_as_it_comes():
+    s = Session(operator=ScriptedOperator(None, []))
+    obs = LiveStateObserver(s)
+    lost = 0
+    for i, n in enumerate((3, 1, 7)):
+        s.note_loss(i + 0.5, n)
+        lost += n
+        obs.on_event(i + 0.5, "gap", {})
+        assert obs.latest.link.frames_lost == lost
+        assert LiveState.from_session(s).link.frames_lost == lost  # the observer-less path sums
+    again = LiveStateObserver(s)  # a second observer starts late and still counts the earlier gaps
+    assert again.latest.link.frames_lost == 11
+
+
 def test_the_example_in_docs_live_view_prints_what_the_page_says():
     import re
     import subprocess

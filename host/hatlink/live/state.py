@@ -250,12 +250,15 @@ class LiveState:
         *,
         last_frame_t_s: float | None = None,
         frames: int = 0,
+        frames_lost: int | None = None,
         comfort: "Mapping[str, tuple[float, float]] | None" = None,
     ) -> "LiveState":
         """The snapshot of ``session`` at session time ``now_s`` (default: its newest time).
 
         ``last_frame_t_s``/``frames``: the newest frame's receive time and the
-        frame count (a :class:`LiveStateObserver` keeps them); ``comfort``:
+        frame count (a :class:`LiveStateObserver` keeps them); ``frames_lost``:
+        the frames the decoder found missing (None: summed over ``session.gaps``,
+        which grows with the session; the observer keeps a running count); ``comfort``:
         the user's comfortable limits per axis, (positive side, negative side)
         in degrees.
         """
@@ -293,7 +296,9 @@ class LiveState:
             last[0] if last is not None else None,
             gated.blocked if gated is not None else None,
         )
-        link = _link_view(session, t, last_frame_t_s, frames)
+        if frames_lost is None:
+            frames_lost = sum(g[2] for g in session.gaps)
+        link = _link_view(session, t, last_frame_t_s, frames, frames_lost)
         robot = session.robot
         return cls(
             t_s=t if t > -math.inf else 0.0,
@@ -343,7 +348,7 @@ def _axis_view(
     )
 
 
-def _link_view(session: "Session", t: float, last_frame_t: float | None, frames: int) -> LinkView:
+def _link_view(session: "Session", t: float, last_frame_t: float | None, frames: int, frames_lost: int) -> LinkView:
     hat = session.hat
     f = session.last_frame
     battery: int | None = None
@@ -362,7 +367,7 @@ def _link_view(session: "Session", t: float, last_frame_t: float | None, frames:
         state=state,
         last_frame_age_s=age,
         frames=frames,
-        frames_lost=sum(g[2] for g in session.gaps),
+        frames_lost=frames_lost,
         reconnects=reconnects,
         battery_mv=battery,
         low_battery=bool(f.low_battery) if f is not None else False,
@@ -403,6 +408,8 @@ class LiveStateObserver(SessionObserver):
         self.latest: LiveState | None = None
         self.frames = 0
         self.last_frame_t_s: float | None = None
+        self._gaps_seen = 0  # session.gaps counted into _frames_lost so far (the list only grows)
+        self._frames_lost = 0
         self._subscribers: list[Callable[[LiveState], None]] = []
         if session is not None:
             self.attach(session)
@@ -410,6 +417,7 @@ class LiveStateObserver(SessionObserver):
     def attach(self, session: "Session") -> None:
         """Watch ``session`` from now on (and take a first snapshot of it)."""
         self.session = session
+        self._gaps_seen = self._frames_lost = 0
         session.add_observer(self)
         self._publish()
 
@@ -423,8 +431,13 @@ class LiveStateObserver(SessionObserver):
             from ..errors import ConfigError
 
             raise ConfigError("this LiveStateObserver watches no session: attach(session) first")
+        gaps = self.session.gaps
+        while self._gaps_seen < len(gaps):  # a snapshot per frame: never re-sum the whole list
+            self._frames_lost += gaps[self._gaps_seen][2]
+            self._gaps_seen += 1
         return LiveState.from_session(
-            self.session, now_s, last_frame_t_s=self.last_frame_t_s, frames=self.frames, comfort=self.comfort
+            self.session, now_s, last_frame_t_s=self.last_frame_t_s, frames=self.frames,
+            frames_lost=self._frames_lost, comfort=self.comfort,
         )
 
     def _publish(self, now_s: float | None = None) -> None:
