@@ -22,6 +22,14 @@ __all__ = ["RosSetup", "add_ros2_options", "ros2_from_args"]
 
 _RANGES = ("localhost", "subnet", "off", "system_default")
 
+#: the ``--ros-*`` options' defaults (dest → value): the parser's, and what "given" is measured against
+_DEFAULTS: dict[str, Any] = {
+    "ros_domain_id": None, "ros_range": "localhost", "ros_peer": [],
+    "ros_cmd_vel": "/stretch/cmd_vel", "ros_joint_topic": "/hatlink/joint_velocities",
+    "ros_navigation_service": "/switch_to_navigation_mode", "ros_stop_service": "/stop_the_robot",
+    "ros_service_timeout": 5.0,
+}
+
 
 def add_ros2_options(p: argparse.ArgumentParser) -> None:
     """Add the ``--ros-*`` options (a group of their own) to ``p``."""
@@ -29,23 +37,23 @@ def add_ros2_options(p: argparse.ArgumentParser) -> None:
     g.add_argument("--ros-topics", action="store_true",
                    help="publish the hat topics (/hatlink/imu, /hatlink/mode, /hatlink/state, /diagnostics) "
                    "whichever robot drives; always on with --robot ros2")
-    g.add_argument("--ros-domain-id", type=int, default=None, metavar="N",
+    g.add_argument("--ros-domain-id", type=int, default=_DEFAULTS["ros_domain_id"], metavar="N",
                    help="ROS 2 domain id, the same as stretch_driver's (default: $ROS_DOMAIN_ID, else 0)")
-    g.add_argument("--ros-range", choices=_RANGES, default="localhost",
+    g.add_argument("--ros-range", choices=_RANGES, default=_DEFAULTS["ros_range"],
                    help="discovery range: localhost (default: only this computer can see or command "
                    "through hatlink), subnet (the local network: run on one computer, the robot on another), "
                    "off, system_default")
-    g.add_argument("--ros-peer", action="append", default=[], metavar="HOST",
+    g.add_argument("--ros-peer", action="append", default=list(_DEFAULTS["ros_peer"]), metavar="HOST",
                    help="a computer to reach beyond the range (ROS_STATIC_PEERS); repeat for more")
-    g.add_argument("--ros-cmd-vel", default="/stretch/cmd_vel", metavar="TOPIC",
+    g.add_argument("--ros-cmd-vel", default=_DEFAULTS["ros_cmd_vel"], metavar="TOPIC",
                    help="base velocity topic, geometry_msgs/Twist (default: %(default)s)")
-    g.add_argument("--ros-joint-topic", default="/hatlink/joint_velocities", metavar="TOPIC",
+    g.add_argument("--ros-joint-topic", default=_DEFAULTS["ros_joint_topic"], metavar="TOPIC",
                    help="lift/arm/wrist/gripper velocities, sensor_msgs/JointState (default: %(default)s)")
-    g.add_argument("--ros-navigation-service", default="/switch_to_navigation_mode", metavar="NAME",
+    g.add_argument("--ros-navigation-service", default=_DEFAULTS["ros_navigation_service"], metavar="NAME",
                    help="std_srvs/Trigger called at start ('' to skip; default: %(default)s)")
-    g.add_argument("--ros-stop-service", default="/stop_the_robot", metavar="NAME",
+    g.add_argument("--ros-stop-service", default=_DEFAULTS["ros_stop_service"], metavar="NAME",
                    help="std_srvs/Trigger called at the end ('' to skip; default: %(default)s)")
-    g.add_argument("--ros-service-timeout", type=float, default=5.0, metavar="S",
+    g.add_argument("--ros-service-timeout", type=float, default=_DEFAULTS["ros_service_timeout"], metavar="S",
                    help="how long to wait for the navigation-mode service (default: %(default)s s)")
 
 
@@ -71,11 +79,7 @@ class RosSetup:
 
 
 def _given(args: argparse.Namespace) -> list[str]:
-    defaults: dict[str, Any] = {"ros_domain_id": None, "ros_range": "localhost", "ros_peer": [],
-                "ros_cmd_vel": "/stretch/cmd_vel", "ros_joint_topic": "/hatlink/joint_velocities",
-                "ros_navigation_service": "/switch_to_navigation_mode", "ros_stop_service": "/stop_the_robot",
-                "ros_service_timeout": 5.0}
-    return ["--" + k.replace("_", "-") for k, v in defaults.items() if getattr(args, k, v) != v]
+    return ["--" + k.replace("_", "-") for k, v in _DEFAULTS.items() if getattr(args, k, v) != v]
 
 
 def ros2_from_args(args: argparse.Namespace) -> RosSetup | None:
