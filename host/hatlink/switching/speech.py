@@ -333,12 +333,13 @@ class CommandRecognizer:
 
         The same rules as :meth:`_decide`; the decoders that cannot change
         the answer are not run (the warps only when the grammar heard a
-        command, the start check only for "start").
+        command that the competing words did not, the start check only for
+        "start").
         """
         text = self._whole(self._lm_dec, raw)
         gtext = self._whole(self._fsg_dec, raw) if self._fsg_dec is not None else ""
         wtexts: list[str] = []
-        if text not in COMMANDS and gtext in COMMANDS:
+        if gtext in COMMANDS and text != gtext:  # as _decide consults them
             for dec in self._warp_decs:
                 wtexts.append(self._whole(dec, raw))
                 if wtexts[-1] == gtext:
