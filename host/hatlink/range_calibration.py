@@ -34,6 +34,10 @@ from .teleop import Sample
 from .orientation import wrap180
 from .velocity import AxisRange
 
+#: What a profile made by :meth:`RangeCalibration.profile` carries in its description
+#: (it survives saving to TOML; the live views read it).
+RANGE_CALIBRATED_MARK = "(range calibrated)"
+
 __all__ = ["STEPS", "PROMPTS", "RangeCalibration", "RangeResult"]
 
 STEPS = ("neutral", "pitch_pos", "pitch_neg", "roll_pos", "roll_neg", "done")
@@ -168,7 +172,7 @@ class RangeCalibration:
         return replace(
             b,
             name=name or b.name,
-            description=(b.description + " " if b.description else "") + "(range calibrated)",
+            description=(b.description + " " if b.description else "") + RANGE_CALIBRATED_MARK,
             pitch=self.axis_range(r.pitch_pos, r.pitch_neg, b.pitch),
             roll=self.axis_range(r.roll_pos, r.roll_neg, b.roll),
         )

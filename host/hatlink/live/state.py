@@ -34,6 +34,7 @@ from typing import TYPE_CHECKING, Any, Callable, Mapping
 
 from ..orientation import wrap180
 from ..profiles import ACTUATORS, AXES, STRETCH_LIMITS, Profile
+from ..range_calibration import RANGE_CALIBRATED_MARK
 from ..robots.printer import UNITS, PrintRobot
 from ..robots.sim import SimStretch
 from ..session import SessionObserver
@@ -305,7 +306,7 @@ class LiveState:
             wall_s=time.time(),
             source=session.source if isinstance(session.source, str) else getattr(session.source, "url", None),
             profile=p.name,
-            range_calibrated="(range calibrated)" in p.description,
+            range_calibrated=RANGE_CALIBRATED_MARK in p.description,
             mode=mode,
             state=tele.state,
             calibrated=tele.calibration is not None,
