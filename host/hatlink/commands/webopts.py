@@ -54,7 +54,10 @@ def start_web(args: argparse.Namespace) -> "WebView | None":
     from ..live.camera import open_camera
     from ..live.web import WebView
 
-    cam = open_camera(camera) if camera is not None else None
+    # a ros2: camera joins the graph the --ros-* options name (the robot's), unless its text says otherwise
+    cam = open_camera(camera, domain_id=getattr(args, "ros_domain_id", None),
+                      discovery_range=getattr(args, "ros_range", "localhost"),
+                      static_peers=tuple(getattr(args, "ros_peer", None) or ())) if camera is not None else None
     web = WebView(port, host if host is not None else "127.0.0.1", camera=cam).start()
     import sys
 

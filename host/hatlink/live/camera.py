@@ -13,7 +13,9 @@ Sources (:func:`open_camera`):
   compressed plugin republishes it as :data:`STRETCH_HEAD_CAMERA`.  The D435i
   is mounted on its side, so its image arrives rotated: ``rotate=90`` turns it
   upright on the page.  The node's domain id and discovery range work as for
-  ``--robot ros2`` (docs/ros2.md): the range is ``localhost`` unless asked.
+  ``--robot ros2`` (docs/ros2.md): unless the text gives them, they are the
+  command's ``--ros-domain-id``, ``--ros-range`` and ``--ros-peer`` (the
+  robot's graph), and the range is ``localhost`` unless asked.
 * ``opencv:<index|device path>`` (or a bare ``/dev/video…`` path): a local
   camera through OpenCV, which hatlink does not install:
   ``pip install opencv-python-headless``.
@@ -153,6 +155,7 @@ class Ros2Camera(CameraSource):
         *,
         domain_id: int | None = None,
         discovery_range: str = "localhost",
+        static_peers: tuple[str, ...] = (),
         rotate_deg: int = 0,
         spec: str | None = None,
     ) -> None:
@@ -162,6 +165,7 @@ class Ros2Camera(CameraSource):
         self.topic = topic
         self.domain_id = domain_id
         self.discovery_range = discovery_range
+        self.static_peers = tuple(static_peers)
         self._ros: Any = None
         self._sub: Any = None
 
@@ -171,7 +175,7 @@ class Ros2Camera(CameraSource):
 
         try:
             ros = RosNode(RosOptions(domain_id=self.domain_id, discovery_range=self.discovery_range,
-                                     node_name="hatlink_camera")).open()
+                                     static_peers=self.static_peers, node_name="hatlink_camera")).open()
             from rclpy.qos import qos_profile_sensor_data
             from sensor_msgs.msg import CompressedImage
         except (Ros2Unavailable, ConfigError) as e:  # no rclpy; a bad domain id or range
@@ -257,10 +261,21 @@ class OpenCvCamera(CameraSource):
             self._cap = None
 
 
-def open_camera(spec: str) -> CameraSource:
+def open_camera(
+    spec: str,
+    *,
+    domain_id: int | None = None,
+    discovery_range: str = "localhost",
+    static_peers: tuple[str, ...] = (),
+) -> CameraSource:
     """The camera for a ``--camera`` text (see the module docstring); nothing is opened yet.
 
-    Raises :class:`~hatlink.ConfigError` for a text that names no camera.
+    ``domain_id``, ``discovery_range``, ``static_peers``: where a ``ros2:``
+    camera joins the ROS 2 graph unless its text says otherwise
+    (``?domain_id=``, ``?range=``): the command's ``--ros-domain-id``,
+    ``--ros-range`` and ``--ros-peer``, so the camera is on the same graph
+    as the robot.  Raises :class:`~hatlink.ConfigError` for a text that
+    names no camera.
     """
     text = spec.strip()
     scheme, sep, rest = text.partition(":")
@@ -270,19 +285,19 @@ def open_camera(spec: str) -> CameraSource:
     opts = dict(parse_qsl(query, keep_blank_values=True))
     rotate = _parse_rotate(opts.pop("rotate")) if "rotate" in opts else 0
     if scheme == "ros2":
-        domain: int | None = None
+        domain = domain_id
         if "domain_id" in opts:
             raw = opts.pop("domain_id")
             try:
                 domain = int(raw)
             except ValueError:
                 raise ConfigError(f"--camera {spec}: domain_id={raw!r} is not a number (0..232)") from None
-        rng = opts.pop("range", "localhost")
+        rng = opts.pop("range", discovery_range)
         if opts:
             raise ConfigError(f"--camera {spec}: unknown option(s) {', '.join(sorted(opts))}; "
                               "ros2: takes domain_id, range and rotate")
         return Ros2Camera(target or STRETCH_HEAD_CAMERA, domain_id=domain, discovery_range=rng,
-                          rotate_deg=rotate, spec=text)
+                          static_peers=tuple(static_peers), rotate_deg=rotate, spec=text)
     if scheme == "opencv":
         if opts:
             raise ConfigError(f"--camera {spec}: unknown option(s) {', '.join(sorted(opts))}; opencv: takes rotate")
