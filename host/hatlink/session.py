@@ -40,6 +40,7 @@ from .robots import Robot
 from .robots.sim import SimStretch
 from .safety import GatedCommand, SafetyGate
 from .switching import ClickerOperator, Operator
+from .switching.operators import attach_robot
 from .teleop import Command, Teleop
 
 log = logging.getLogger(__name__)
@@ -165,6 +166,8 @@ class Session:
         self.per_frame = per_frame
         self.on_tick = on_tick
         self.teleop = Teleop(profile, mode=initial_mode)
+        # an operator that decides by the robot's state reads it from Teleop, at each decision
+        attach_robot(self.operator, self.teleop)
         self.gate = SafetyGate(self.teleop.profile)
         self.robot: Robot = robot if robot is not None else SimStretch()
         self.decoder = StreamDecoder()

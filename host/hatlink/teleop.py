@@ -209,6 +209,18 @@ class Teleop:
         return self._phase
 
     @property
+    def started(self) -> bool:
+        """True while a ``start()`` is in force: ``active`` (also when ``stale``
+        or ``fault``) or ``calibrating``, or ``switching`` from one of those;
+        False when ``idle`` or ``stopped`` (or switching from them).
+
+        What a switch input's start-or-pause follows (a cancelled switch
+        stops exactly the started robot, as :meth:`cancel_switch` says).
+        """
+        phase = self._before_switch if self._phase == "switching" else self._phase
+        return phase in ("active", "calibrating")
+
+    @property
     def zero(self) -> tuple[float, float]:
         """Calibrated neutral (pitch, roll) in degrees."""
         return (self._zero_pitch, self._zero_roll)
@@ -285,7 +297,7 @@ class Teleop:
         """
         if self._phase == "switching":
             before = self._before_switch
-            if before in ("active", "calibrating"):
+            if self.started:
                 self.stop()
             else:
                 self._phase = before

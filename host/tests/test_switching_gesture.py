@@ -45,7 +45,7 @@ def test_large_starts_small_steps_large_pauses():
 
 def test_a_small_shake_never_starts_the_robot():
     sess, op = session_with([(1.0, 5.0)], [(3.0, 5.0)], 6.0)
-    assert [k for _, _, k in op.shakes] == ["small"] and not op.running
+    assert [k for _, _, k in op.shakes] == ["small"] and not op.started
     assert all((v == 0).all() for v in sess.record().velocities.values())
     assert [a[1] for a in sess.actions] == ["cancel"]
 

@@ -14,13 +14,17 @@ with no further press, or at once when a press has been held ``hold_s``.
 =========  ===========================================================
 any press  opens switching at once: the robot stops while the clicks are counted
 single     stop (and stay stopped)
-double     the next mode (drive → arm → wrist → gripper → drive), moving again
-triple     the previous mode, moving again
+double     the next mode (drive → arm → wrist → gripper → drive), moving
+           again if the robot was started (a stopped robot stays stopped)
+triple     the previous mode, likewise
 hold       start: calibrate on the pose held while holding, then move
 =========  ===========================================================
 
 So the quickest gesture, one press, always stops the robot, and nothing
-starts it but a deliberate hold.  Presses come from the hat's switch (the
+starts it but a deliberate hold.  Each decision is fixed by its gesture; the
+next and previous mode are counted from the robot's mode at the moment
+(read from Teleop once the session has attached it), so a mode another
+input chose is not undone.  Presses come from the hat's switch (the
 ``button`` flag of each frame, debounced on the hat) and from
 :meth:`ClickerOperator.press` (a key or a USB clicker, from any thread).
 """
@@ -33,8 +37,8 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 from ..errors import ConfigError
-from ..profiles import MODES, next_mode
-from .operators import Action, _Queue
+from ..profiles import next_mode
+from .operators import Action, _FollowsRobot
 
 if TYPE_CHECKING:
     from ..protocol import Frame
@@ -137,10 +141,11 @@ class ClickInterpreter:
         return []
 
 
-class ClickerOperator(_Queue):
+class ClickerOperator(_FollowsRobot):
     """Decisions from clicks (the table in the module docstring).
 
-    ``initial_mode``: the mode the session starts in (for next/previous).
+    ``initial_mode``: the mode the session starts in (for next/previous;
+    once a session has attached the robot, :attr:`mode` is the robot's).
     ``use_hat_switch``: read the ``button`` flag of every frame (the hat's
     switch input).  :meth:`press` is for keys and USB clickers and may be
     called from any thread; it takes effect at the session's next frame or
@@ -155,11 +160,8 @@ class ClickerOperator(_Queue):
         hold_s: float = 1.0,
         use_hat_switch: bool = True,
     ) -> None:
-        super().__init__()
-        if initial_mode not in MODES:
-            raise ConfigError(f"mode {initial_mode!r} is not one of {', '.join(MODES)}")
+        super().__init__(initial_mode)
         self.clicks = ClickInterpreter(window_s, hold_s)
-        self.mode = initial_mode
         self.use_hat_switch = use_hat_switch
         self.gestures: list[Gesture] = []
         self._switch_down = False
@@ -211,7 +213,6 @@ class ClickerOperator(_Queue):
                 self.push(g.t_s, "stop")
             elif g.kind in ("double", "triple"):
                 step = 1 if g.kind == "double" else -1
-                self.mode = next_mode(self.mode, step)
-                self.push(g.t_s, "mode", self.mode)
+                self.push(g.t_s, "mode", next_mode(self.mode, step))
             else:  # hold
                 self.push(g.t_s, "start")

@@ -3,14 +3,20 @@
 An :class:`Operator` is told when a head shake opened mode switching
 (:meth:`Operator.on_shake`) and gives back timed actions
 (:meth:`Operator.actions_due`).  The session applies them to Teleop and to
-the safety gate (``hatlink.session``).
+the safety gate (``hatlink.session``).  An operator whose choice depends on
+what the robot is doing (the gesture's start-or-pause, the clicker's next
+mode) reads it from Teleop through a :class:`RobotView` the session attaches
+(:func:`attach_robot`), never from a memory of its own decisions: Teleop also
+stops by itself (a failed calibration, a switch timeout) and other inputs
+decide too.
 """
 
 from __future__ import annotations
 
 from typing import TYPE_CHECKING, Any, Iterable, Protocol, Tuple
 
-from ..profiles import Profile, next_mode
+from ..errors import ConfigError
+from ..profiles import MODES, Profile, next_mode
 
 if TYPE_CHECKING:
     from ..protocol import Frame
@@ -48,6 +54,41 @@ class Operator(Protocol):
     #   def prompt(self, t_s: float) -> str | None
     # what the switch input is waiting for at ``t_s``, in the user's words, for
     # the live views; read it with :func:`switch_prompt`.
+    #   def attach(self, robot: RobotView) -> None
+    # the robot's state to read when deciding (the session calls it once, with
+    # its Teleop; see :func:`attach_robot`).
+
+
+class RobotView(Protocol):
+    """What an operator may read of the robot it decides for (:class:`hatlink.Teleop` fits it).
+
+    Read only: an operator changes the robot through its actions alone, so
+    the safety gate hears of every change.
+    """
+
+    @property
+    def mode(self) -> str:
+        """The mode now (one of :data:`~hatlink.profiles.MODES`)."""
+        ...
+
+    @property
+    def state(self) -> str:
+        """Teleop's state now (one of :data:`hatlink.teleop.STATES`)."""
+        ...
+
+    @property
+    def started(self) -> bool:
+        """True while a start is in force (moving, or calibrating to move), also
+        under an open switch that began there; False when idle or stopped."""
+        ...
+
+
+def attach_robot(operator: object, robot: RobotView) -> None:
+    """Give ``operator`` the robot's state to decide by, through its optional
+    ``attach(robot)`` method (operators without one need nothing)."""
+    attach = getattr(operator, "attach", None)
+    if attach is not None:
+        attach(robot)
 
 
 def switch_prompt(operator: object, t_s: float) -> str | None:
@@ -86,6 +127,48 @@ class _Queue:
             n += 1
         due, self._q = self._q[:n], self._q[n:]
         return due
+
+
+class _FollowsRobot(_Queue):
+    """A queue of decisions that depend on the robot's mode and whether it is started.
+
+    Once attached (:meth:`attach`, done by the session) both are read from the
+    robot at the moment of each decision.  Unattached (an operator tried on
+    its own), the operator goes by the decisions it gave, as Teleop would
+    take them.
+    """
+
+    def __init__(self, initial_mode: str) -> None:
+        super().__init__()
+        if initial_mode not in MODES:
+            raise ConfigError(f"mode {initial_mode!r} is not one of {', '.join(MODES)}")
+        self._robot: RobotView | None = None
+        self._own_mode = initial_mode  # read only while unattached
+        self._own_started = False
+
+    def attach(self, robot: RobotView) -> None:
+        """Read the mode and the started state from ``robot`` from now on."""
+        self._robot = robot
+
+    @property
+    def mode(self) -> str:
+        """The robot's mode (unattached: the latest mode this operator chose)."""
+        return self._robot.mode if self._robot is not None else self._own_mode
+
+    @property
+    def started(self) -> bool:
+        """Whether the robot is started (see :attr:`RobotView.started`; unattached:
+        whether this operator's latest start was not followed by a stop or a cancel)."""
+        return self._robot.started if self._robot is not None else self._own_started
+
+    def push(self, t: float, action: str, mode: str | None = None) -> None:
+        super().push(t, action, mode)
+        if action == "start":
+            self._own_started = True
+        elif action in ("stop", "cancel"):
+            self._own_started = False
+        elif action == "mode" and mode is not None:
+            self._own_mode = mode
 
 
 class ScriptRequests:
