@@ -32,7 +32,7 @@ from hatlink.live.web import WebView
 from hatlink.orientation import euler_to_quat
 from hatlink.protocol import Frame
 from hatlink.robots.sim import SimStretch
-from hatlink.session import Session
+from hatlink.session import Session, SessionObserver
 from hatlink.switching import ScriptedOperator
 
 HERE = Path(__file__).resolve().parent
@@ -88,6 +88,83 @@ class Feed:
         for _ in range(int(round(seconds * 20))):
             self.session.frame(self.i * 0.05, frame(self.i, pitch, roll))
             self.i += 1
+
+
+class LiveFeed(Feed):
+    """A :class:`Feed` that goes on holding the head still at 20 Hz of wall time on its own
+    thread (``with LiveFeed(...) as feed:``), as a running session does: the page gets a
+    state every frame, so whatever the test checks is the present, for as long as it checks
+    (a feed that stops is marked "last known" by the page after NO_UPDATE_S, app.js)."""
+
+    def __init__(self, web: WebView, mode: str = "arm") -> None:
+        super().__init__(web, mode)
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="live-feed", daemon=True)
+        self.error: BaseException | None = None
+
+    def _run(self) -> None:
+        try:
+            while not self._stop.wait(0.05):
+                self.hold(0.05)
+        except BaseException as e:  # noqa: BLE001 - raised by __exit__
+            self.error = e
+
+    def __enter__(self) -> "LiveFeed":
+        self.hold(1.0)  # calibrated and active before the page looks
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._stop.set()
+        self._thread.join(timeout=10)
+        assert not self._thread.is_alive(), "the feed's thread did not stop"
+        self.session.finish()
+        if self.error is not None:
+            raise self.error
+
+
+class Pacer(SessionObserver):
+    """Plays a session whose times are the virtual hat's own (``sim:...?speed=max``) at the
+    pace of the wall clock, and holds it at ``hold_at_s`` until :meth:`release`.
+
+    Added to the session before the web view's observer, it sleeps in the session's thread
+    before each frame and tick is handled by the views, until the wall clock reaches that
+    session time.  Teleop, the gate and the stale rules see only the hat's clock (the
+    transport's virtual stamps, hatlink/sim/transport.py), so what they decide does not
+    depend on how this shared machine schedules the VM and the session's thread; the page
+    sees it in real time.  ``stop`` ends the pacing (the session then runs out at once).
+    """
+
+    def __init__(self, hold_at_s: float, stop: threading.Event, hold_timeout_s: float = 60.0) -> None:
+        self.hold_at_s = hold_at_s
+        self.stop = stop
+        self.hold_timeout_s = hold_timeout_s
+        self.held = threading.Event()
+        self._go = threading.Event()
+        self._wall0: float | None = None  # the wall clock at session time 0
+
+    def release(self) -> None:
+        self._go.set()
+
+    def _pace(self, t_s: float) -> None:
+        if self.stop.is_set():
+            return
+        if t_s >= self.hold_at_s and not self._go.is_set():
+            self.held.set()
+            if not self._go.wait(self.hold_timeout_s) and not self.stop.is_set():
+                raise AssertionError(f"the test never released the session held at {t_s:.2f} s")
+            self._wall0 = None  # resume from now
+        if self._wall0 is None:
+            self._wall0 = time.monotonic() - t_s
+        delay = self._wall0 + t_s - time.monotonic()
+        if delay > 0:
+            self.stop.wait(delay)
+
+    def on_frame(self, t_s: float, frame: Frame) -> None:
+        self._pace(t_s)
+
+    def on_tick(self, t_s: float, gated: object, command: object) -> None:
+        self._pace(t_s)
 
 
 def centre(page, selector: str) -> tuple[float, float]:
@@ -193,9 +270,10 @@ def test_the_page_reconnects_by_itself_after_a_server_restart(page):
     expect(page.locator("#state-caption")).to_contain_text("last known")
     expect(page.locator("#speeds-caption")).to_contain_text("LAST KNOWN SPEEDS")
     time.sleep(1.5)  # a few failed attempts: the backoff grows
-    with WebView(port) as web2:
-        feed2 = Feed(web2, mode="wrist")
-        feed2.hold(1.0)
+    # the new server's session goes on (LiveFeed): the page must show it as the present,
+    # however long the checks below take (a feed that stopped after one state was "last
+    # known" 1 s after the page reconnected, and the data-old check raced that second)
+    with WebView(port) as web2, LiveFeed(web2, mode="wrist"):
         expect(page.locator("body")).to_have_attribute("data-conn", "live", timeout=8000)
         expect(page.locator("#mode")).to_have_text("wrist")
         expect(page.locator("#label-roll-pos .what")).to_have_text("wrist right")
@@ -206,15 +284,45 @@ def test_the_page_reconnects_by_itself_after_a_server_restart(page):
 # -- a live session of the virtual hat --------------------------------------------------------
 
 
+def page_shows(page, timeout_ms: float, **conditions: str) -> None:
+    """Wait until every JavaScript condition holds in the page at one instant (checked at
+    each animation frame), or fail naming those that did not hold at the end.
+
+    For what the page shows only for a while (a tilt, a stall): one check of all of it at
+    once, not one after another while the session moves on."""
+    from playwright.sync_api import TimeoutError as PlaywrightTimeout
+
+    body = " && ".join(f"({js})" for js in conditions.values())
+    try:
+        page.wait_for_function(f"() => {body}", timeout=timeout_ms)
+    except PlaywrightTimeout:
+        now = {name: page.evaluate(f"() => Boolean({js})") for name, js in conditions.items()}
+        shown = page.evaluate("() => [document.body.dataset.conn, document.body.dataset.stale, "
+                              "document.getElementById('state').dataset.state, document.getElementById('stale').textContent]")
+        raise AssertionError(f"not all shown within {timeout_ms / 1000:g} s: {now}; conn, stale, state, banner: {shown}") from None
+
+
+JS_DOT_LEFT_OF_DEAD = ("document.getElementById('dot').getBoundingClientRect().x + document.getElementById('dot')"
+                       ".getBoundingClientRect().width / 2 < document.getElementById('dead').getBoundingClientRect().x")
+
+
 def test_a_live_sim_session_shows_active_then_stale_while_the_radio_stalls(page):
-    """sim:blanket in real time: drive mode, the user tilts left from 3.5 s; the radio
-    stalls from 5.0 s for 2.5 s.  The page shows the tilt, then STALE, then fresh data."""
+    """sim:blanket: drive mode, the user tilts left from 3.5 s; the radio stalls from 5.0 s
+    for 2.5 s.  The page shows the tilt, then STALE, then fresh data.
+
+    The firmware runs in the MicroPython VM at speed=max, so the session's times are the
+    hat's own clock, and a Pacer plays them at the wall clock's pace: what Teleop decides
+    (calibration, stale) never depends on how a loaded machine schedules the VM (at speed=1
+    a late burst of frames failed the calibration, T10, and the tilt never showed).  The
+    session waits before "start" (2.5 s) until the page shows it."""
     from hatlink.sim.motion import blanket
 
     m = blanket()
-    session = Session("sim:blanket?speed=1&stall_at=5.0&stall_s=2.5&duration=9", SimStretch(),
+    session = Session("sim:blanket?speed=max&stall_at=5.0&stall_s=2.5&duration=9", SimStretch(),
                       operator=ScriptedOperator(m.start_s, m.mode_requests), initial_mode=m.initial_mode)
     stop = threading.Event()
+    pacer = Pacer(hold_at_s=2.0, stop=stop)
+    session.add_observer(pacer)  # before the web view's observer: each state is published at its time
     errors: list[BaseException] = []
 
     def run() -> None:
@@ -224,36 +332,44 @@ def test_a_live_sim_session_shows_active_then_stale_while_the_radio_stalls(page)
             errors.append(e)
 
     with WebView(0) as web:
-        web.watch(session)
+        live = web.watch(session)
         th = threading.Thread(target=run)
         th.start()
         try:
+            assert pacer.held.wait(30), errors
             page.goto(web.url)
-            expect(page.locator("#mode")).to_have_text("drive", timeout=8000)
+            expect(page.locator("#mode")).to_have_text("drive")
             expect(page.locator("#label-roll-neg .what")).to_have_text("turn left")
-            # the tilt left: 'turn left' marked, the dot left of the dead zone
-            expect(page.locator("#label-roll-neg")).to_have_class(re.compile(r"\bnow\b"), timeout=8000)
-            expect(page.locator("#state")).to_have_attribute("data-state", "active")
-            expect(page.locator("body")).to_have_attribute("data-stale", "0")
-            dead = box(page, "#dead")
-            assert centre(page, "#dot")[0] < dead["x"]
-            # the stall: STALE on the page, the robot's speeds zero
-            expect(page.locator("#stale")).to_be_visible(timeout=6000)
-            expect(page.locator("#stale")).to_contain_text("STALE")
-            expect(page.locator("body")).to_have_attribute("data-stale", "1")
-            expect(page.locator("#state")).to_have_attribute("data-state", "stale")
-            expect(page.locator("#speeds .bar[data-actuator=base_rotate] .txt")).to_have_text("still")
-            # the server still speaks: this is the present, not a last known state
-            expect(page.locator("body")).to_have_attribute("data-old", "0")
+            assert live.latest is not None and live.latest.state == "idle"
+            pacer.release()
+            # the tilt left: 'turn left' marked, active, fresh, the dot left of the dead zone
+            page_shows(page, 8000,
+                       marked="document.getElementById('label-roll-neg').classList.contains('now')",
+                       active="document.getElementById('state').dataset.state === 'active'",
+                       fresh="document.body.dataset.stale === '0'",
+                       dot_left=JS_DOT_LEFT_OF_DEAD)
+            # the stall: STALE on the page, the robot's speeds zero; the server still speaks, so
+            # this is the present, not a last known state
+            page_shows(page, 6000,
+                       banner="document.getElementById('stale').checkVisibility() && "
+                              "document.getElementById('stale').textContent.includes('STALE')",
+                       stale="document.body.dataset.stale === '1'",
+                       state_stale="document.getElementById('state').dataset.state === 'stale'",
+                       still="document.querySelector('#speeds .bar[data-actuator=base_rotate] .txt')"
+                             "?.textContent === 'still'",
+                       present="document.body.dataset.old === '0'")
             # and fresh data again after it
-            expect(page.locator("body")).to_have_attribute("data-stale", "0", timeout=6000)
-            expect(page.locator("#stale")).to_be_hidden()
+            page_shows(page, 6000,
+                       fresh="document.body.dataset.stale === '0'",
+                       no_banner="!document.getElementById('stale').checkVisibility()")
         finally:
             stop.set()
+            pacer.release()
             th.join(timeout=20)
     assert not th.is_alive()
     assert not errors, errors
     assert session.gate.interventions == 0
+    assert session.teleop.calibration_failures == 0
 
 
 # -- the camera pane ---------------------------------------------------------------------------
