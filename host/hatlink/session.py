@@ -397,7 +397,7 @@ class Session:
         (``replay:…?speed=max``, ``sim:`` at ``speed=max``) keeps its own times
         and ticks at its frames.  Other keywords are link options.
         """
-        from .link import CLOSED, LOST, AsyncHat, aopen
+        from .link import CLOSED, CONNECTED, LOST, AsyncHat, aopen
 
         if isinstance(self.source, AsyncHat):
             hat = self.source
@@ -462,7 +462,18 @@ class Session:
                 counted[0] = n
             self.frame(t, frame)
 
+        connected = [False]  # the link has connected once
+
         def on_state(state: str) -> None:
+            nonlocal mono0
+            if state == CONNECTED and not connected[0]:
+                # session time 0 is when the link first connects (before any frame):
+                # a connection that waits (for the Bluetooth adapter while bluetoothd
+                # starts, say) must not use up the time a script or the user gives
+                connected[0] = True
+                mono0 = clock()
+                if realtime:
+                    origin[0] = time.time()
             if state in (LOST, CLOSED) and self.robot_open:
                 self.robot.stop(max(now(), self._last_t))  # at once, not at the stale timeout
             if state == CLOSED:
@@ -480,7 +491,18 @@ class Session:
         if realtime:
             origin[0] = time.time()
         try:
-            await hat.start()
+            # connecting may take a while (the link waits for a Bluetooth adapter); a stop
+            # asked meanwhile (Ctrl-C) ends it at once.  Nothing reaches the robot until then.
+            starting = asyncio.ensure_future(hat.start())
+            while not starting.done():
+                if stop is not None and stop.is_set():
+                    starting.cancel()
+                    await asyncio.wait({starting})
+                    break
+                await asyncio.wait({starting}, timeout=0.05)
+            if not starting.cancelled():
+                starting.result()  # the link's error, if it could not connect
+            connected[0] = connected[0] or hat.state == CONNECTED  # an AsyncHat given already connected
             while not closed.is_set():
                 if stop is not None and stop.is_set():
                     break
@@ -501,14 +523,16 @@ class Session:
             done[0] = True
             if failed:
                 raise failed[0]
-            self.finish(now() if realtime else None)
+            if connected[0]:  # else stopped while connecting: no ticks, the robot is only stopped
+                self.finish(now() if realtime else None)
             if origin[0] == origin[0]:
                 hat.record_event(origin[0] + self._last_t, "end")
         finally:
             self.on_event = user_on_event
             self._clock = None
             try:
-                self.robot.stop(max(now(), self._last_t) if self._last_t > -math.inf else 0.0)
+                t_stop = max(now(), self._last_t)  # a real-time run that never connected: its clock
+                self.robot.stop(t_stop if math.isfinite(t_stop) else 0.0)
             finally:
                 self.robot_open = False
                 self.robot.close()

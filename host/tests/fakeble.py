@@ -84,10 +84,35 @@ Connection life on BlueZ (bleak 3.1 ``backends/bluezdbus/client.py``,
   with ``le-connection-abort-by-local`` (bleak 3.1 retries that one itself
   until its timeout, so the caller sees ``asyncio.TimeoutError``) or another
   text (``FakePeripheral.connect_errors``).
-* Powered off: ``Adapter1.StartDiscovery`` answers ``org.bluez.Error.NotReady``
-  "Resource Not Ready"; no adapter at all: bleak's manager raises
-  ``BleakBluetoothNotAvailableError``.  ``FakeRadio.scan_errors`` queues other
-  errors for ``start()`` (``InProgress`` while another discovery starts).
+* Powered off: bleak 3.1 ``manager.get_default_adapter`` (called by the
+  scanner's ``start()`` and ``BleakAdapter.get``) raises
+  ``BleakBluetoothNotAvailableError`` "No powered Bluetooth adapters found.
+  Turn on Bluetooth and try again." (reason ``POWERED_OFF``) before any D-Bus
+  call; only an adapter switched off between that check and
+  ``Adapter1.StartDiscovery`` gets BlueZ's ``org.bluez.Error.NotReady``
+  "Resource Not Ready" (queue it in ``scan_errors``).  No adapter at all
+  (``available=False``): "No Bluetooth adapters found." (``NO_BLUETOOTH``).
+  ``FakeRadio.scan_errors`` queues other errors for ``start()``
+  (``InProgress`` while another discovery starts).
+* bluetoothd not running when this process first needs it (right after boot,
+  ``systemctl stop bluetooth``; ``FakeRadio(daemon_up=False)``,
+  ``bluetoothd_stop()``): bleak 3.1 ``get_global_bluez_manager`` →
+  ``BlueZManager.async_init`` connects to the system bus, then calls
+  ``GetManagedObjects`` on ``org.bluez``; with nobody owning the name the bus
+  answers an error, which ``assert_reply`` raises as ``BleakDBusError``:
+  dbus-daemon ``org.freedesktop.DBus.Error.ServiceUnknown`` "The name
+  org.bluez was not provided by any .service files", dbus-broker
+  ``org.freedesktop.DBus.Error.NameHasNoOwner`` "Could not activate remote
+  peer 'org.bluez': activation request failed: unknown unit"
+  (``FakeRadio.unowned_error``).  The failed init keeps no bus, so every
+  scanner, adapter and client call retries it; once it succeeds (per event
+  loop, as bleak keeps one manager per loop) the manager stays, and a
+  daemon that goes away later only removes the adapter ("No Bluetooth
+  adapters found.", below).  ``bluetoothd_start(after_s)`` starts it.
+* A user the D-Bus policy refuses (``FakeRadio.denied``; the
+  ``/etc/dbus-1/system.d/bluetooth.conf`` rules): the same call gets
+  ``org.freedesktop.DBus.Error.AccessDenied`` (the bus's "Rejected send
+  message, …" text).
 * BlueZ keeps a connection when the process that made it dies (bluez issue
   #89, quoted in bleak's ``connect()``); a connected hat does not advertise.
   bleak 3.1's ``BleakAdapter.get_connected_devices(service_uuids)`` lists
@@ -136,6 +161,7 @@ Connection life on BlueZ (bleak 3.1 ``backends/bluezdbus/client.py``,
 from __future__ import annotations
 
 import asyncio
+import weakref
 from dataclasses import dataclass, field
 from typing import Any, Callable
 
@@ -160,6 +186,19 @@ from hatlink.protocol import Reply, encode
 TX_HANDLE = 0x000E  # what a MicroPython NUS peripheral typically gets
 RX_HANDLE = 0x0010
 HOST_ADDRESS = "00:1A:7D:DA:71:13"  # this computer's adapter (its identity on the hat)
+
+#: what the bus answers a call to a name nobody owns (dbus-daemon / dbus-broker)
+UNOWNED_TEXT = {
+    "org.freedesktop.DBus.Error.ServiceUnknown": "The name org.bluez was not provided by any .service files",
+    "org.freedesktop.DBus.Error.NameHasNoOwner":
+        "Could not activate remote peer 'org.bluez': activation request failed: unknown unit",
+}
+ACCESS_DENIED = "org.freedesktop.DBus.Error.AccessDenied"
+ACCESS_DENIED_TEXT = (
+    'Rejected send message, 2 matched rules; type="method_call", sender=":1.87" (uid=1000 pid=4242 '
+    'comm="python") interface="org.freedesktop.DBus.ObjectManager" member="GetManagedObjects" error '
+    'name="(unset)" requested_reply="0" destination="org.bluez" (uid=0 pid=612 comm="/usr/libexec/bluetooth/bluetoothd")'
+)
 
 ATT_INSUFFICIENT_AUTHENTICATION = 0x05
 ATT_INSUFFICIENT_ENCRYPTION = 0x0F
@@ -256,7 +295,7 @@ class FakeRadio:
     computer's Bluetooth stack (``platform`` "bluez" or "macos")."""
 
     def __init__(self, interval_s: float = 0.01, available: bool = True, platform: str = "bluez",
-                 needs_service_filter: bool = False) -> None:
+                 needs_service_filter: bool = False, daemon_up: bool = True) -> None:
         if platform not in ("bluez", "macos"):
             raise ValueError("platform is 'bluez' or 'macos'")
         self.peripherals: list[FakePeripheral] = []
@@ -268,6 +307,7 @@ class FakeRadio:
         self.host_bonds: set[str] = set()
         self.pairings = 0  # SMP pairings that completed
         self.scans = 0
+        self.scan_attempts = 0  # scanner start() calls, failed or not
         #: macOS versions whose scan reports nothing without a service UUID filter
         self.needs_service_filter = needs_service_filter and platform == "macos"
         self.powered = True  # the adapter exists but is switched off when False
@@ -279,8 +319,13 @@ class FakeRadio:
         self.stale_cache: dict[str, str] = {}
         self.open_buses = 0  # client D-Bus connections not yet released
         self.connect_calls = 0
-        self.daemon_up = True  # bluetoothd is running (False during bluetoothd_restart)
+        self.daemon_up = daemon_up  # bluetoothd is running (False during bluetoothd_restart)
         self.bluetoothd_restarts = 0
+        #: the bus's answer to a call to org.bluez nobody owns (see the module docstring)
+        self.unowned_error = "org.freedesktop.DBus.Error.ServiceUnknown"
+        self.denied = False  # the D-Bus policy refuses this user
+        self.manager_inits = 0  # failed or not: bleak's BlueZManager.async_init calls
+        self._managers: "weakref.WeakSet[asyncio.AbstractEventLoop]" = weakref.WeakSet()
 
     def kill_process(self) -> None:
         """The process that owns every client dies without disconnecting:
@@ -330,6 +375,42 @@ class FakeRadio:
     def _daemon_back(self) -> None:
         self.daemon_up = True  # adapter registered again, bonds reloaded, powered
 
+    def bluetoothd_stop(self) -> None:
+        """``systemctl stop bluetooth`` with no link up (for links, see
+        ``bluetoothd_restart``): nobody owns org.bluez until ``bluetoothd_start``."""
+        self.daemon_up = False
+
+    def bluetoothd_start(self, after_s: float = 0.0) -> None:
+        """bluetoothd starts ``after_s`` seconds from now (registers the
+        adapter, reloads the bonds, powers on)."""
+        if after_s <= 0:
+            self._daemon_back()
+        else:
+            asyncio.get_running_loop().call_later(after_s, self._daemon_back)
+
+    def _manager(self) -> None:
+        """bleak 3.1 ``get_global_bluez_manager()``: the first call on an event
+        loop (and every call after a failed one) runs ``async_init``."""
+        loop = asyncio.get_running_loop()
+        if loop in self._managers:
+            return
+        self.manager_inits += 1
+        if self.denied:
+            raise BleakDBusError(ACCESS_DENIED, [ACCESS_DENIED_TEXT])
+        if not self.daemon_up:
+            raise BleakDBusError(self.unowned_error, [UNOWNED_TEXT[self.unowned_error]])
+        self._managers.add(loop)
+
+    def _default_adapter(self) -> None:
+        """bleak 3.1 ``manager.get_default_adapter()``."""
+        if not (self.available and self.daemon_up):
+            raise self._no_adapter_error()
+        if not self.powered:
+            raise BleakBluetoothNotAvailableError(
+                "No powered Bluetooth adapters found. Turn on Bluetooth and try again.",
+                BleakBluetoothNotAvailableReason.POWERED_OFF,
+            )
+
     def _no_adapter_error(self) -> BleakBluetoothNotAvailableError:
         # bleak 3.1 manager.get_default_adapter with no adapter (none, or
         # InterfacesRemoved took it while bluetoothd restarts)
@@ -366,11 +447,10 @@ class FakeRadio:
                 self._task: asyncio.Task | None = None
 
             async def start(self) -> None:
-                if not (radio.available and radio.daemon_up):
-                    raise radio._no_adapter_error()
-                if not radio.powered:  # BlueZ src/adapter.c start_discovery: btd_error_not_ready
-                    raise BleakDBusError("org.bluez.Error.NotReady", ["Resource Not Ready"])
-                if radio.scan_errors:
+                radio.scan_attempts += 1
+                radio._manager()
+                radio._default_adapter()
+                if radio.scan_errors:  # e.g. NotReady (BlueZ src/adapter.c start_discovery) in a race
                     raise radio.scan_errors.pop(0)
                 radio.scans += 1
                 self.seen_devices = {}
@@ -443,6 +523,7 @@ class FakeRadio:
                 if self._bus_open:
                     raise BleakError("Client is already connected")
                 radio.connect_calls += 1
+                radio._manager()
                 if not radio.daemon_up:  # no Device1 object until the new daemon has it
                     raise BleakDeviceNotFoundError(self.address, f"Device with address {self.address} was not found.")
                 p = radio.find(self.address)
@@ -702,8 +783,8 @@ class FakeRadio:
         class FakeAdapter(BaseBleakAdapter):
             @classmethod
             async def get(cls, **kwargs: Any) -> "FakeAdapter":
-                if not (radio.available and radio.daemon_up):
-                    raise radio._no_adapter_error()
+                radio._manager()
+                radio._default_adapter()
                 return cls()
 
             async def get_connected_devices(self, service_uuids: frozenset[str]) -> list[BLEDevice]:

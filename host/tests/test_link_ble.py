@@ -12,6 +12,7 @@ import asyncio
 import json
 import logging
 import random
+import time
 
 import pytest
 
@@ -300,10 +301,12 @@ def test_not_found_lists_hats_seen():
     asyncio.run(main())
 
 
-def test_no_bluetooth_adapter():
+def test_no_bluetooth_adapter_with_adapter_wait_0_fails_at_once():
     radio = FakeRadio(available=False)
-    with pytest.raises(LinkError, match="no Bluetooth adapter"):
-        hatlink.open(f"ble:{HAT}?any=1", **fast(radio))
+    t0 = time.monotonic()
+    with pytest.raises(LinkError, match="no Bluetooth adapter is available .*No Bluetooth adapters found"):
+        hatlink.open(f"ble:{HAT}?any=1&adapter_wait=0", **fast(radio))
+    assert time.monotonic() - t0 < 2.0
 
 
 def test_device_without_uart_service():

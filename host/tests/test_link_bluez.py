@@ -60,12 +60,13 @@ def test_a_transient_bluez_error_while_scanning_is_retried_not_called_no_adapter
     asyncio.run(main_())
 
 
-def test_a_powered_off_adapter_is_no_adapter():
+def test_a_powered_off_adapter_is_no_usable_adapter_at_once():
+    # bleak 3.1 get_default_adapter: POWERED_OFF before any StartDiscovery (more in test_link_ble_adapter)
     async def main_():
         radio = FakeRadio()
         await paired_streaming_hat(radio)
         radio.powered = False
-        with pytest.raises(LinkError, match="no Bluetooth adapter.*NotReady"):
+        with pytest.raises(LinkError, match="no usable Bluetooth adapter: it is switched off.*No powered"):
             await hatlink.aopen(f"ble:{HAT}", **fast(radio)).start()
 
     asyncio.run(main_())
@@ -336,8 +337,9 @@ def test_a_clean_bluetoothd_restart_is_a_lost_link_the_robot_stops_and_it_reconn
                 # reported at once by the disconnect (Connected=False), not by the 1 s watchdog
                 assert await wait_for(lambda: hat.stats.losses == 1, 0.5)
                 assert time.monotonic() - t_restart < 0.3
+                attempts = radio.scan_attempts
                 await asyncio.sleep(0.8)  # bluetoothd still down
-                assert hat.state != "closed" and hat.stats.connect_failures >= 1  # still trying
+                assert hat.state == "lost" and radio.scan_attempts >= attempts + 2  # still trying
                 assert not p.connected and radio.bluetoothd_restarts == 1
                 assert await wait_for(lambda: hat.state == "connected" and hat.stats.connects == 2, 3.0)
                 t_back = time.monotonic()

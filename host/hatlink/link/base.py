@@ -109,6 +109,9 @@ class Transport(abc.ABC):
     capture_path: Path | None = None
     #: Why a source that ended failed (e.g. the virtual hat crashed), or None if it did not.
     failure: str | None = None
+    #: What a ``connect()`` in progress is waiting for (e.g. the Bluetooth
+    #: adapter), or None; the link quotes it if its own timeout ends the wait.
+    waiting: str | None = None
 
     # Optional facts a transport may have; those that have them override these.
     @property

@@ -30,8 +30,16 @@ BlueZ realities (docs/link.md, "BLE on a real BlueZ"):
 
 * Only "not available" / "not ready" errors (bleak's
   ``BleakBluetoothNotAvailableError``, ``org.bluez.Error.NotReady``, no D-Bus
-  socket, bluetoothd not on the bus) mean "no Bluetooth adapter"; every other
+  socket, bluetoothd not on the bus) are adapter trouble; every other
   BlueZ error (``InProgress``, ``Failed`` …) is a link error and is retried.
+  Adapter trouble comes in kinds (:func:`adapter_trouble`): "missing" (no
+  adapter yet, bluetoothd not running or restarting: right after boot or
+  during ``systemctl restart bluetooth``) is waited for, with progress logged,
+  for up to ``adapter_wait`` seconds (default :data:`ADAPTER_WAIT_S`) before
+  :class:`NoAdapterError`; "off" (powered off, rfkill), "denied" (D-Bus
+  policy, macOS privacy) and "unsupported" fail at once with their own advice
+  (except that an adapter found switched off right after it appeared during
+  such a wait is waited for too: bluetoothd powers it on as it starts).
 * A process killed without ``disconnect()`` leaves BlueZ holding the
   connection, and a connected hat does not advertise: before scanning, the
   devices BlueZ already has connected are checked (bleak 3.1
@@ -63,6 +71,7 @@ from typing import TYPE_CHECKING, Any, AsyncIterator, ClassVar, Mapping
 
 from ..errors import LinkError
 from ..userconfig import identity_kind, normalise_address
+from .backoff import Backoff
 from .base import Chunk, LinkLost, OptionParser, Transport, now_s, parse_bool
 from .ble_security import (
     HatDroppedLink,
@@ -108,6 +117,23 @@ NO_ADAPTER_DBUS_ERRORS = frozenset({
     "org.freedesktop.DBus.Error.ServiceUnknown",
     "org.freedesktop.DBus.Error.NameHasNoOwner",
 })
+#: The D-Bus answers when nobody owns ``org.bluez`` (bluetoothd not running,
+#: or not yet): bleak 3.1 ``bluezdbus/manager.py`` ``async_init`` calls
+#: ``GetManagedObjects`` on org.bluez and ``assert_reply`` raises the bus's
+#: error as a ``BleakDBusError``: dbus-daemon's ServiceUnknown "The name
+#: org.bluez was not provided by any .service files", dbus-broker's
+#: NameHasNoOwner "Could not activate remote peer 'org.bluez': activation
+#: request failed: unknown unit".
+DAEMON_GONE_DBUS_ERRORS = frozenset({
+    "org.freedesktop.DBus.Error.ServiceUnknown",
+    "org.freedesktop.DBus.Error.NameHasNoOwner",
+})
+#: The bus refusing this user (the policy in /etc/dbus-1/system.d/bluetooth.conf).
+ACCESS_DENIED_DBUS_ERROR = "org.freedesktop.DBus.Error.AccessDenied"
+#: Seconds a connection waits for a Bluetooth adapter that is not there yet
+#: (bluetoothd starting after boot or restarting) before giving up: a boot
+#: takes a few seconds to bring up bluetoothd and the adapter, a restart about one.
+ADAPTER_WAIT_S = 30.0
 #: ATT error codes that mean a cached handle points at nothing (Invalid Handle,
 #: Attribute Not Found): BlueZ reports them as "Operation failed with ATT error: 0x.."
 STALE_ATT_CODES = frozenset({0x01, 0x0A})
@@ -136,11 +162,121 @@ class SeenDevice:
         return f"{self.name or '?'} ({self.address}{rssi})"
 
 
-def _no_adapter(e: BaseException) -> LinkError:
-    return LinkError(
-        f"no Bluetooth adapter is available ({type(e).__name__}: {e}); switch Bluetooth on, "
-        "check that BlueZ is running (systemctl status bluetooth), or use serial:PORT"
-    )
+class NoAdapterError(LinkError):
+    """No usable Bluetooth adapter; ``kind`` says why (see :func:`adapter_trouble`):
+    "missing" (transient: it may still come), "off", "denied" or "unsupported"."""
+
+    def __init__(self, message: str, kind: str, detail: str) -> None:
+        super().__init__(message)
+        self.kind = kind
+        self.detail = detail  #: the underlying error, "Type: text"
+        self.why = ""  #: a short guess at the cause of a missing adapter, for progress messages
+
+
+def _detail(e: BaseException) -> str:
+    """"Type: text" of an error (bleak's not-available error: its message, not its args)."""
+    from bleak.exc import BleakBluetoothNotAvailableError
+
+    text = e.args[0] if isinstance(e, BleakBluetoothNotAvailableError) and e.args else str(e)
+    return f"{type(e).__name__}: {text}" if text else type(e).__name__
+
+
+def adapter_trouble(e: BaseException) -> str | None:
+    """What ``e`` says about the Bluetooth adapter, or None if it is not adapter trouble.
+
+    * "missing": no adapter (yet), no BlueZ on the bus, no D-Bus socket (yet):
+      bleak's ``NO_BLUETOOTH`` / ``UNKNOWN`` reasons ("No Bluetooth adapters
+      found.", ``get_default_adapter``), :data:`DAEMON_GONE_DBUS_ERRORS`, no
+      D-Bus socket (``FileNotFoundError`` …).  Transient after boot or while
+      bluetoothd restarts.
+    * "off": bleak's ``POWERED_OFF`` ("No powered Bluetooth adapters found.")
+      or BlueZ ``org.bluez.Error.NotReady`` ("Resource Not Ready", the adapter
+      powered off between bleak's check and ``StartDiscovery``).
+    * "denied": bleak's ``DENIED_BY_*`` reasons (a D-Bus ``AuthError``, macOS
+      privacy settings), the bus's ``AccessDenied``, ``PermissionError``.
+    * "unsupported": ``NO_BLE_CENTRAL_ROLE`` (a classic-only adapter), no bleak backend.
+
+    ``org.bluez.Error.InProgress``, ``Failed`` and the rest are link errors
+    (every BlueZ error name contains "bluez", so the name alone says nothing).
+    """
+    from bleak.exc import BleakBluetoothNotAvailableError, BleakBluetoothNotAvailableReason as Why
+
+    if isinstance(e, BleakBluetoothNotAvailableError):
+        reason = e.args[1] if len(e.args) > 1 else None
+        if reason is Why.POWERED_OFF:
+            return "off"
+        if reason in (Why.DENIED_BY_USER, Why.DENIED_BY_SYSTEM, Why.DENIED_BY_UNKNOWN):
+            return "denied"
+        if reason is Why.NO_BLE_CENTRAL_ROLE:
+            return "unsupported"
+        return "missing"
+    name = getattr(e, "dbus_error", None)
+    if isinstance(name, str):
+        if name in DAEMON_GONE_DBUS_ERRORS:
+            return "missing"
+        if name == "org.bluez.Error.NotReady":
+            return "off"
+        if name == ACCESS_DENIED_DBUS_ERROR:
+            return "denied"
+    if isinstance(e, PermissionError):
+        return "denied"
+    if isinstance(e, (FileNotFoundError, ConnectionRefusedError, ConnectionResetError)):
+        return "missing"  # no D-Bus system bus socket (yet): dbus-fast MessageBus() / connect()
+    if isinstance(e, ImportError):
+        return "unsupported"
+    text = str(e).lower()
+    if "not ready" in text or "notready" in text:
+        return "off"
+    if "not available" in text or "no bluetooth adapter" in text:
+        return "missing"
+    return None
+
+
+def _no_adapter(e: BaseException, kind: str | None = None) -> NoAdapterError:
+    """The error for adapter trouble ``e`` (of ``kind``, by default :func:`adapter_trouble`'s)."""
+    err = no_adapter_error(kind or adapter_trouble(e) or "missing", _detail(e))
+    err.why = _why_missing(e)
+    return err
+
+
+def _why_missing(e: BaseException) -> str:
+    """A short guess at why the adapter is missing, for the progress messages."""
+    if getattr(e, "dbus_error", None) in DAEMON_GONE_DBUS_ERRORS:
+        return "bluetoothd not running?"
+    if isinstance(e, OSError):
+        return "no D-Bus system bus yet?"
+    return "bluetoothd starting or restarting, or the adapter not plugged in?"
+
+
+def _seconds(s: float) -> str:
+    """Seconds for a message: 0.5, 1, 30 (tenths below 10 s)."""
+    return f"{s:.1f}".rstrip("0").rstrip(".") if s < 10 else f"{s:.0f}"
+
+
+def no_adapter_error(kind: str, detail: str, waited_s: float | None = None) -> NoAdapterError:
+    """The :class:`NoAdapterError` for ``kind`` (see :func:`adapter_trouble`), saying
+    what to do; ``waited_s``: how long the link waited for an adapter first."""
+    within = "" if waited_s is None else f" after {_seconds(waited_s)} s of waiting"
+    if kind == "off":
+        msg = (f"no usable Bluetooth adapter: it is switched off{within} ({detail}); switch Bluetooth on "
+               + ("(System Settings > Bluetooth)" if on_macos() else
+                  "(`bluetoothctl power on`; if it says blocked, `rfkill unblock bluetooth` first)")
+               + " and start again, or use serial:PORT")
+    elif kind == "denied":
+        msg = (f"this program may not use Bluetooth ({detail}); "
+               + ("allow the terminal (or Python) under System Settings > Privacy & Security > Bluetooth"
+                  if on_macos() else
+                  "BlueZ's D-Bus policy refused this user: add it to the bluetooth group (`sudo usermod -aG "
+                  "bluetooth $USER`, then log in again) or ask the administrator")
+               + ", or use serial:PORT")
+    elif kind == "unsupported":
+        msg = (f"no usable Bluetooth adapter ({detail}): hatlink needs a Bluetooth LE (4.0 or later) adapter "
+               "that can act as a central; plug one in, or use serial:PORT")
+    else:
+        msg = (f"no Bluetooth adapter is available{within} ({detail}); check that BlueZ is running "
+               "(`systemctl status bluetooth`; start it with `sudo systemctl start bluetooth`) and that "
+               "`bluetoothctl list` shows the adapter (plugged in, not blocked), or use serial:PORT")
+    return NoAdapterError(msg, kind, detail)
 
 
 def _bleak_errors() -> tuple[type[BaseException], ...]:
@@ -150,21 +286,9 @@ def _bleak_errors() -> tuple[type[BaseException], ...]:
 
 
 def means_no_adapter(e: BaseException) -> bool:
-    """True if ``e`` says there is no usable Bluetooth adapter (or no BlueZ).
-
-    Only bleak's not-available error, the D-Bus names in
-    :data:`NO_ADAPTER_DBUS_ERRORS`, or a message saying "not available" / "not
-    ready" count; ``org.bluez.Error.InProgress``, ``Failed`` and the rest are
-    link errors (every BlueZ error name contains "bluez", so the name alone says
-    nothing).
-    """
-    if isinstance(e, _bleak_errors()):
-        return True
-    name = getattr(e, "dbus_error", None)
-    if isinstance(name, str) and name in NO_ADAPTER_DBUS_ERRORS:
-        return True
-    text = str(e).lower()
-    return any(w in text for w in ("not available", "not ready", "notready", "no bluetooth adapter"))
+    """True if ``e`` says there is no usable Bluetooth adapter (or no BlueZ):
+    :func:`adapter_trouble` finds a kind."""
+    return adapter_trouble(e) is not None
 
 
 def att_error_code(e: BaseException) -> int | None:
@@ -258,7 +382,8 @@ async def scan(
 ) -> Scan:
     """Scan for ``timeout_s`` seconds (or until ``until(scan)`` is true).
 
-    Raises :class:`LinkError` when no Bluetooth adapter is available.
+    Raises :class:`NoAdapterError` (a :class:`LinkError`) at once when no
+    usable Bluetooth adapter is available; it does not wait for one.
     """
     from bleak import BleakScanner
 
@@ -272,9 +397,7 @@ async def scan(
         scanner = BleakScanner(detection_callback=result.on_advertisement, service_uuids=uuids,
                                backend=scanner_backend)
         await scanner.start()
-    except (OSError, ImportError) as e:  # no D-Bus socket / no BlueZ
-        raise _no_adapter(e) from None
-    except Exception as e:  # BleakDBusError [org.bluez.Error.NotReady] when powered off; InProgress …
+    except Exception as e:  # bleak's not-available error; no D-Bus socket / no BlueZ; InProgress …
         if means_no_adapter(e):
             raise _no_adapter(e) from None
         raise LinkLost(f"starting a Bluetooth scan failed ({type(e).__name__}: {e})") from None
@@ -316,6 +439,7 @@ class BleTransport(Transport):
         "attempts": _positive_int,  # give up after this many identical failures in a row
         "deadline": float,  # give up after this many seconds of failed attempts (inf: never)
         "stall": float,  # seconds without a notification that end a "connected" link (0: off)
+        "adapter_wait": float,  # seconds to wait for a missing adapter / bluetoothd (0: none, inf: forever)
     }
     defaults: ClassVar[Mapping[str, Any]] = {
         "timeout": 10.0,
@@ -329,6 +453,7 @@ class BleTransport(Transport):
         "attempts": 5,
         "deadline": 60.0,
         "stall": 1.0,
+        "adapter_wait": ADAPTER_WAIT_S,
     }
 
     def __init__(self, target: str, **options: Any) -> None:
@@ -344,6 +469,10 @@ class BleTransport(Transport):
             raise LinkError("the deadline option of ble: must be a number of seconds > 0 (inf: never give up)")
         if not (self.opts["stall"] >= 0 and math.isfinite(self.opts["stall"])):
             raise LinkError("the stall option of ble: must be a number of seconds >= 0 (0 switches the watchdog off)")
+        wait = self.opts["adapter_wait"]
+        if not (isinstance(wait, (int, float)) and wait >= 0):
+            raise LinkError("the adapter_wait option of ble: must be a number of seconds >= 0 (0: do not wait, "
+                            "inf: wait for ever)")
         if not (isinstance(self.opts["attempts"], int) and self.opts["attempts"] >= 1):
             raise LinkError("the attempts option of ble: must be a whole number of 1 or more")
         self._streak_cause: str | None = None
@@ -491,13 +620,62 @@ class BleTransport(Transport):
         )
 
     # -- Transport --
+    #: (first, longest) seconds between attempts while waiting for an adapter
+    ADAPTER_POLL_S: ClassVar[tuple[float, float]] = (0.25, 2.0)
+
     async def connect(self) -> None:
         """Find, connect, subscribe and check the link (see the module docstring).
 
-        Transient failures raise :class:`LinkLost` (the link retries); after
-        ``attempts`` identical ones in a row, or ``deadline`` seconds of
-        failures, :class:`LinkError` with the reason.
+        While the adapter is missing (bluetoothd not running yet, or
+        restarting), attempts repeat with backoff for up to ``adapter_wait``
+        seconds, each logged with what it waits for; then
+        :class:`NoAdapterError`.  Other adapter trouble (switched off, access
+        denied) raises :class:`NoAdapterError` at once.  Transient failures
+        raise :class:`LinkLost` (the link retries); after ``attempts``
+        identical ones in a row, or ``deadline`` seconds of failures,
+        :class:`LinkError` with the reason.  Cancelling it while it waits
+        leaves nothing open.
         """
+        poll = Backoff(*self.ADAPTER_POLL_S)
+        since: float | None = None  # monotonic s when the adapter was first found missing
+        self.waiting = None
+        while True:
+            try:
+                await self._connect_counted()
+                self.waiting = None
+                return
+            except NoAdapterError as e:
+                if since is None and e.kind == "missing":
+                    since = time.monotonic()
+                try:
+                    delay = self._adapter_retry(e, since, poll.next())
+                except BaseException:
+                    self.waiting = None
+                    raise
+            # cancelled here (the link's connect_timeout_s, Ctrl-C): nothing is
+            # open; ``waiting`` still says what the wait was for
+            await asyncio.sleep(delay)
+
+    def _adapter_retry(self, e: NoAdapterError, since: float | None, delay: float) -> float:
+        """Seconds to wait before trying again after ``e`` (the adapter missing
+        since ``since``, monotonic s), or raise it (or the bound's error) when
+        waiting cannot help."""
+        if e.kind not in ("missing", "off") or since is None:
+            raise e  # switched off (not starting up), denied, unsupported
+        limit = self.opts["adapter_wait"]
+        waited = time.monotonic() - since
+        left = limit - waited
+        if left <= 0:
+            raise no_adapter_error(e.kind, e.detail, waited if limit > 0 else None) from None
+        delay = min(delay, left)
+        why = "switched off; bluetoothd powers it on as it starts" if e.kind == "off" else e.why
+        self.waiting = f"waiting for the Bluetooth adapter ({why}; {e.detail})"
+        log.warning("%s: %s; retrying in %s s (giving up in %s s, adapter_wait=%g)",
+                    self.url, self.waiting, _seconds(delay), _seconds(left), limit)
+        return delay
+
+    async def _connect_counted(self) -> None:
+        """One attempt; counts identical transient failures (``attempts``, ``deadline``)."""
         try:
             await self._connect_attempt()
         except _ConnectFailed as e:
@@ -675,3 +853,16 @@ def allow_unpaired(url: str) -> str:
     if scheme != "ble":
         raise LinkError(f"--any applies to ble: links only (pairing is a Bluetooth matter), not to {url!r}")
     return url + ("&" if "?" in url else "?") + "any=1"
+
+
+def with_adapter_wait(url: str, seconds: float) -> str:
+    """``url`` with ``adapter_wait=seconds`` added (what the CLI's ``--adapter-wait`` does).
+
+    Raises :class:`LinkError` for other schemes or a value that is not >= 0 seconds.
+    """
+    scheme = url.split(":", 1)[0].strip().lower() if ":" in url else ""
+    if scheme != "ble":
+        raise LinkError(f"--adapter-wait applies to ble: links only (it waits for a Bluetooth adapter), not to {url!r}")
+    if not seconds >= 0:
+        raise LinkError(f"--adapter-wait {seconds:g}: give a number of seconds >= 0 (0: do not wait, inf: for ever)")
+    return url + ("&" if "?" in url else "?") + f"adapter_wait={seconds!r}"

@@ -46,7 +46,7 @@ class LinkStats:
     state: str = CONNECTING
     connects: int = 0  #: successful connections (1 after the first)
     losses: int = 0  #: connections that dropped
-    connect_failures: int = 0  #: connection attempts that failed
+    connect_failures: int = 0  #: connection attempts that failed (a ble: link's wait for its adapter is one)
     bytes_received: int = 0
     chunks_received: int = 0
     queue_overflows: int = 0  #: frames dropped because an iterator did not keep up
@@ -192,8 +192,9 @@ class AsyncHat:
         if wait:
             assert self._connected is not None  # made with the task above
             waiter = asyncio.ensure_future(self._connected.wait())
-            done, _ = await asyncio.wait({waiter, self._task}, return_when=asyncio.FIRST_COMPLETED)
-            if waiter not in done:
+            try:
+                await asyncio.wait({waiter, self._task}, return_when=asyncio.FIRST_COMPLETED)
+            finally:  # also when the caller is cancelled (Ctrl-C) while the link connects
                 waiter.cancel()
             if self._first_error is not None:
                 err = self._first_error
@@ -481,6 +482,7 @@ class AsyncHat:
                     self._stats.connect_failures += 1
                     if first:
                         if isinstance(e, asyncio.TimeoutError):
+                            last_error = last_error or self.transport.waiting or ""
                             last = f" (last error: {last_error})" if last_error else ""
                             e = LinkError(f"{self.url}: no connection within {self.connect_timeout_s:g} s{last}")
                         self._first_error = e
@@ -550,6 +552,12 @@ class Hat:
         try:
             self._call(self._start(wait))
         except BaseException:
+            # Ctrl-C while connecting (waiting for an adapter, say): close the
+            # link task and the transport first, so nothing is left open in BlueZ
+            try:
+                self._call(self._ahat.aclose(), 10.0)
+            except BaseException as e:  # the first error matters more
+                log.debug("%s: closing after a failed open: %s", ahat.url, e)
             self._stop_loop()
             raise
 
