@@ -1,7 +1,7 @@
 """Measure the speech recogniser on the espeak-ng set: accuracy, rejection, time to a result.
 
-    python bench/speech.py [--split held-out|tune|all] [--groups command,oog,minimal]
-                           [--set NAME=VALUE ...] [--endpoint NAME=VALUE ...]
+    python bench/speech.py [--split held-out|tune|all] [--groups command,oog,minimal,human]
+                           [--set NAME=VALUE ...] [--endpoint NAME=VALUE ...] [--ceiling]
                            [--voices V,V,...] [--speeds N,N,...] [--cache DIR] [--show N]
 
 The set (hatlink.switching.speech_corpus) is made with espeak-ng on first use
@@ -12,6 +12,13 @@ result is recognize_file's: the tests check that the two agree):
 * command accuracy: the commands recognised as themselves (clean and 20 dB SNR);
 * out-of-grammar rejection: the near misses and sentences that gave None;
 * minimal pairs ("star", "stock", …), on their own;
+* ``human``: the 14 recordings of people in Debian's pocketsphinx-testdata
+  (none a command): how many give None, and the word error rate of the
+  competing-words decoding where the words are known (how well the model
+  hears people, against espeak-ng's voices);
+* ``--ceiling``: the command grammar alone on every command clip, no
+  rejection: the most the acoustic model gets right, what a perfect
+  rejector would reach;
 * safety: stop heard as start (must be 0), any near miss taken for a command;
 * time to a result after the audio ends: for recognize_file, the decoding
   after the last sample (wall and CPU); for streaming, from the end of the
@@ -70,7 +77,10 @@ def pct(xs: list[float], q: float) -> float:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--split", default="held-out", choices=["held-out", "tune", "all"])
-    ap.add_argument("--groups", default="command,oog,minimal")
+    ap.add_argument("--groups", default="command,oog,minimal,human",
+                    help="command, oog, minimal, human (comma separated; default: all)")
+    ap.add_argument("--ceiling", action="store_true",
+                    help="also decode each command clip with the grammar alone (no rejection): the acoustic model's limit")
     ap.add_argument("--set", action="append", default=[], metavar="NAME=VALUE", help="a RecognizerParams field")
     ap.add_argument("--endpoint", action="append", default=[], metavar="NAME=VALUE", help="an EndpointParams field")
     ap.add_argument("--cache", default=None, help="where the clips are kept (default: a temp folder)")
@@ -86,7 +96,11 @@ def main(argv: list[str] | None = None) -> int:
     print(f"recogniser: {rec.vocabulary_size} words, loaded in {time.perf_counter() - t0:.2f} s; {params}")
     voices = {v for v in a.voices.split(",") if v}
     speeds = {int(w) for w in a.speeds.split(",") if w}
-    chosen = [c for c in corpus.clips(a.split, a.groups.split(","))
+    groups = [g for g in a.groups.split(",") if g]
+    unknown = set(groups) - {"command", "oog", "minimal", "human"}
+    if unknown:
+        ap.error(f"unknown group(s) {', '.join(sorted(unknown))}: give command, oog, minimal or human")
+    chosen = [c for c in corpus.clips(a.split, [g for g in groups if g != "human"])
               if (not voices or c.voice in voices) and (not speeds or c.speed_wpm in speeds)]
     clips = corpus.build(chosen, a.cache)
     print(f"set: {len(clips)} clips ({a.split}), espeak: {corpus.espeak_version()}")
@@ -103,6 +117,9 @@ def main(argv: list[str] | None = None) -> int:
     decode_wall: list[float] = []
     realtime: list[float] = []  # decoding wall time per second of utterance audio
     clip_start_to_action: list[float] = []
+    ceiling: Counter[str] = Counter()  # voice → commands the grammar alone got right
+    ceiling_errors: list[str] = []
+    oog_edits = oog_words = 0  # the competing words' word error rate on the phrases (espeak-ng's voices)
     for clip, path in clips:
         # one pass, as a microphone delivers audio (30 ms blocks); the result is
         # recognize_file's (the tests check that streaming and files agree)
@@ -117,6 +134,14 @@ def main(argv: list[str] | None = None) -> int:
         after_end_cpu.append(time.process_time() - end_c)
         got = next((u.command for u in utts if u.command is not None), None)
         right = got == clip.expected
+        if clip.group == "oog":
+            e, w = _wer(clip.text, " ".join(u.text for u in utts))
+            oog_edits, oog_words = oog_edits + e, oog_words + w
+        if a.ceiling and clip.group == "command":
+            g = rec.grammar_only(pcm)
+            ceiling[clip.voice] += g == clip.expected
+            if g != clip.expected:
+                ceiling_errors.append(f"{clip.key} → {g!r}")
         n[clip.group] += 1
         ok[clip.group] += right
         if clip.group == "command":
@@ -143,8 +168,22 @@ def main(argv: list[str] | None = None) -> int:
     print(f"command accuracy            {rate('command')}")
     print(f"out-of-grammar rejection    {rate('oog')}")
     print(f"minimal pairs rejected      {rate('minimal')}")
+    if oog_words:
+        print(f"word error rate, phrases    {oog_edits}/{oog_words} = {100.0 * oog_edits / oog_words:.0f} % "
+              "(the competing words' decoding of espeak-ng's voices)")
     print(f"stop heard as start         {stop_as_start}")
     print("per voice (commands):       " + ", ".join(f"{v} {a_}/{b}" for v, (a_, b) in per_voice.items()))
+    if a.ceiling and n["command"]:
+        c_ok = sum(ceiling.values())
+        print(f"grammar alone (ceiling)     {c_ok}/{n['command']} = {100.0 * c_ok / n['command']:.1f} %  "
+              "(no rejection: the most the acoustic model gets right)")
+        print("  per voice:                " + ", ".join(f"{v} {ceiling[v]}/{b}" for v, (_, b) in per_voice.items()))
+        for e in ceiling_errors:
+            print("    " + e)
+    if "human" in groups:
+        _human(rec, ep_params)
+    if not clips:
+        return 0
     print()
     print(f"decoding after the stream ends: p50 {pct(after_end_wall, 50) * 1000:.0f} ms, p90 {pct(after_end_wall, 90) * 1000:.0f} ms wall"
           f" (CPU p50 {pct(after_end_cpu, 50) * 1000:.0f} ms, p90 {pct(after_end_cpu, 90) * 1000:.0f} ms)")
@@ -161,6 +200,42 @@ def main(argv: list[str] | None = None) -> int:
         for e in errors[: a.show]:
             print("  " + e)
     return 0
+
+
+def _wer(ref: str, hyp: str) -> tuple[int, int]:
+    """(word edits, reference words): Levenshtein distance over words."""
+    r, h = ref.split(), hyp.split()
+    d = list(range(len(h) + 1))
+    for i, rw in enumerate(r, 1):
+        prev, d[0] = d[0], i
+        for j, hw in enumerate(h, 1):
+            prev, d[j] = d[j], min(d[j] + 1, d[j - 1] + 1, prev + (rw != hw))
+    return d[len(h)], len(r)
+
+
+def _human(rec: CommandRecognizer, ep_params: EndpointParams) -> None:
+    """The recordings of people (pocketsphinx-testdata): rejected, and how well they are heard."""
+    recs = corpus.human_recordings()
+    rejected = 0
+    edits = words = 0
+    lines = []
+    for name, pcm, said in recs:
+        stream = StreamingRecognizer(rec, params=ep_params)
+        utts = []
+        for i in range(0, len(pcm), 480):
+            utts += stream.feed(pcm[i : i + 480])
+        utts += stream.finish()
+        got = next((u.command for u in utts if u.command is not None), None)
+        rejected += got is None
+        heard = " ".join(u.text for u in utts)
+        if said:
+            e, w = _wer(said, heard)
+            edits, words = edits + e, words + w
+        lines.append(f"{name:56} → {got}  (heard {heard!r})")
+    print(f"people (pocketsphinx-testdata): {rejected}/{len(recs)} rejected; competing-words decoding's "
+          f"word error rate {edits}/{words} = {100.0 * edits / max(1, words):.0f} % where the words are known")
+    for line in lines:
+        print("  " + line)
 
 
 if __name__ == "__main__":

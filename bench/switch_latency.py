@@ -14,6 +14,10 @@ is active when the session applies the action.  Per switch:
   the issue's figure (the original HAT: 4.1 s median, 5.7 s p90 from its shake
   detection to the mode change, in the study recordings);
 * from the shake's detection to the new mode;
+* from the end of the words (the last sample above -40 dBFS of the
+  synthesised phrase, as played) to the new mode: what the recogniser and
+  the session add after the user has spoken (endpointing silence and the
+  decoding left), the part a recogniser can cut;
 * switches that never came (a missed or wrong command: the robot stays stopped).
 
 Voices and speeds default to every voice of the speech test set (tune and
@@ -36,6 +40,12 @@ from hatlink.demo import run_demo  # noqa: E402
 from hatlink.switching import speech_corpus as corpus  # noqa: E402
 
 
+def _last_sound_s(pcm: np.ndarray, rate_hz: int = 16000) -> float:
+    """Time of the last sample above -40 dBFS in an int16 clip (s from its start)."""
+    loud = np.nonzero(np.abs(pcm.astype(np.int32)) > 328)[0]
+    return float(loud[-1] + 1) / rate_hz if len(loud) else 0.0
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--voices", default=",".join(corpus.TUNE_VOICES + corpus.HELD_OUT_VOICES),
@@ -48,6 +58,8 @@ def main(argv: list[str] | None = None) -> int:
     speeds = [int(w) for w in args.wpm.split(",") if w]
     from_end: list[float] = []
     from_detect: list[float] = []
+    from_words: list[float] = []
+    by_wpm: dict[int, list[float]] = {}  # speed → end of shake → new mode
     missed: list[str] = []
     n_runs = len(voices) * len(speeds)
     t_all = time.monotonic()
@@ -60,6 +72,9 @@ def main(argv: list[str] | None = None) -> int:
             op = s.operator
             requests = list(op.requests)  # type: ignore[attr-defined]
             got = [0] * len(requests)
+            # the end of the words in each mode's phrase (s from the start of its clip)
+            words_end = {m: _last_sound_s(pcm) for m, pcm in op.clips.items()}  # type: ignore[attr-defined]
+            played = dict(op.said)  # type: ignore[attr-defined]
             for n, r in enumerate(requests):
                 shakes = [t for t in s.shakes if r.t_s - 0.5 <= t <= r.t_s + 3.0]
                 if not shakes:
@@ -76,6 +91,12 @@ def main(argv: list[str] | None = None) -> int:
                 from_detect.append(at - shakes[0])
                 if r.end_s is not None:
                     from_end.append(at - r.end_s)
+                    by_wpm.setdefault(wpm, []).append(at - r.end_s)
+                t_said = next((t for t in played if t >= shakes[0] - 1e-9), None)
+                if t_said is not None:
+                    # the phrase plays from the shake, after waiting for the motion's end
+                    start = max(t_said, r.end_s if r.end_s is not None else t_said)
+                    from_words.append(at - (start + words_end[r.mode]))
             k = i * len(speeds) + j + 1
             print(f"[{k}/{n_runs}] {voice} at {wpm} wpm: {sum(got)}/{len(requests)} switches, "
                   f"{time.monotonic() - t0:.1f} s", file=sys.stderr, flush=True)
@@ -88,7 +109,11 @@ def main(argv: list[str] | None = None) -> int:
           f"{time.monotonic() - t_all:.0f} s)")
     print(f"switches made             {len(from_detect)}/{total} (a wrong or missed command leaves the robot stopped)")
     print(f"end of shake → new mode   p50 {pct(from_end, 50)}, p90 {pct(from_end, 90)}, max {pct(from_end, 100)}")
+    for w, xs in sorted(by_wpm.items()):
+        print(f"  at {w} wpm               p50 {pct(xs, 50)}, p90 {pct(xs, 90)} ({len(xs)} switches)")
     print(f"detection → new mode      p50 {pct(from_detect, 50)}, p90 {pct(from_detect, 90)}")
+    print(f"end of words → new mode   p50 {pct(from_words, 50)}, p90 {pct(from_words, 90)}, max {pct(from_words, 100)}"
+          " (endpointing silence + decoding left)")
     for m in missed:
         print("  " + m)
     return 0

@@ -152,6 +152,45 @@ def test_an_utterance_decoded_piece_by_piece_gives_the_whole_ones_result(rec: Co
         assert (pieces.command, pieces.text, pieces.grammar_text) == (whole.command, whole.text, whole.grammar_text), clip.key
 
 
+def test_the_whole_utterance_fallback_gives_back_what_decoding_as_it_came_lost() -> None:
+    """Decoding as the audio comes normalises with a fixed cepstral mean; the fallback with the
+    utterance's own.  A wrong fixed mean (all zeros) loses commands as they come; the
+    fallback, decoding the whole utterance at its end, must find each of them, and only
+    then does the user wait for a decoding after the endpoint."""
+    espeak()
+    zero_mean = ",".join(["0"] * 13)
+    as_it_came = CommandRecognizer(RecognizerParams(cmn_init=zero_mean, whole_fallback=False))
+    with_fallback = CommandRecognizer(RecognizerParams(cmn_init=zero_mean))
+    chosen = [c for c in corpus.clips("tune", ("command",)) if c.voice == "en-us" and c.snr_db is None]
+    lost = 0
+    for clip, path in corpus.build(chosen):
+        pcm = load_pcm16(path)
+        a, b = as_it_came.decode(pcm), with_fallback.decode(pcm)
+        if a.command is None:
+            lost += 1
+            assert b.command == clip.text, (clip.key, b)
+            assert b.decode_s > a.decode_s  # the whole utterance was decoded after its end
+        else:
+            assert b.command == a.command  # a command heard as it came is kept, not decoded again
+            assert b.decode_s < 0.5 * max(1e-3, b.wall_s)
+    assert lost >= 3, f"the fallback was needed for only {lost} clips: this test no longer exercises it"
+
+
+def test_the_grammar_alone_names_a_command_for_anything_and_is_the_benchs_ceiling(rec: CommandRecognizer, held_out) -> None:
+    """grammar_only has no way to say "none of these": it names a command (or the start of
+    one, or nothing) even for out-of-grammar phrases, which is why the recogniser never
+    decides with it."""
+    cmd = next((c, p) for c, p, r in held_out if c.group == "command" and c.text == "switch to drive" and r == c.text)
+    assert rec.grammar_only(load_pcm16(cmd[1])) == "switch to drive"
+    oog = [p for c, p, _ in held_out if c.group == "oog"][:10]
+    heard = [rec.grammar_only(load_pcm16(p)) for p in oog]
+    # a command, the start of one, or nothing when its search found no path; never other words
+    assert all(h in COMMANDS or "switch to".startswith(h) for h in heard), heard
+    assert sum(h in COMMANDS for h in heard) >= 5, heard  # most phrases come out as some command
+    with pytest.raises(SpeechError, match="second_opinion"):
+        CommandRecognizer(RecognizerParams(second_opinion=False)).grammar_only(np.zeros(1600, dtype=np.int16))
+
+
 def test_beginning_an_utterance_ends_the_one_still_open(rec: CommandRecognizer) -> None:
     first = rec.begin()
     first.feed(np.zeros(4800, dtype=np.int16))
@@ -169,6 +208,25 @@ def test_beginning_an_utterance_ends_the_one_still_open(rec: CommandRecognizer) 
 def test_the_near_misses_of_the_original_never_become_a_command(held_out, phrase: str) -> None:
     got = [(c.key, r) for c, _, r in held_out if c.text == phrase]
     assert len(got) == 12 and all(r is None for _, r in got), got
+
+
+def test_real_people_saying_other_things_are_never_a_command(rec: CommandRecognizer) -> None:
+    """Fourteen recordings of people (Debian's pocketsphinx-testdata: read sentences, one
+    opening with "and", playing cards, digits, "go forward ten meters"), streamed as a
+    microphone delivers them: not one is a command, and the decoder heard words, not
+    nothing (it was really listening)."""
+    recordings = corpus.human_recordings()
+    assert len(recordings) == 14
+    for name, pcm, _ in recordings:
+        stream = StreamingRecognizer(rec)
+        utts = []
+        for i in range(0, len(pcm), 480):
+            utts += stream.feed(pcm[i : i + 480])
+        utts += stream.finish()
+        assert utts and all(u.command is None for u in utts), (name, [(u.command, u.text) for u in utts])
+        assert any(len(u.text.split()) >= 2 for u in utts), (name, [u.text for u in utts])
+    go = next(p for n, p, _ in recordings if n == "goforward.raw")
+    assert rec.decode(go).text.startswith("go forward ten")  # the model hears people far better than espeak-ng
 
 
 def test_switch_to_camera_is_almost_never_switch_to_arm_and_never_anything_else(held_out) -> None:

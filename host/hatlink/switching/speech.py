@@ -328,6 +328,23 @@ class CommandRecognizer:
         """
         return self.recognize_pcm(load_pcm16(path), RATE_HZ)
 
+    def grammar_only(self, pcm16: np.ndarray) -> str:
+        """What the command grammar alone hears in one whole utterance (int16 mono, 16 kHz).
+
+        No rejection and no other check: the grammar always names a command
+        (or the start of one, "switch to", when its search ends there), so
+        this is the most the acoustic model can get right on a clip, the
+        accuracy a perfect rejector would reach (``bench/speech.py
+        --ceiling``, docs/speech.md).  Not for deciding anything.
+        """
+        if self._fsg_dec is None:
+            raise SpeechError("grammar_only needs the grammar decoder: RecognizerParams(second_opinion=True)")
+        x = np.asarray(pcm16, dtype=np.int16).reshape(-1)
+        if self.params.noise_floor > 0:  # as every decoding gets it
+            noise = np.random.default_rng(self._rng_seed).standard_normal(len(x)) * self.params.noise_floor
+            x = np.clip(x + noise, -32768, 32767).astype(np.int16)
+        return self._whole(self._fsg_dec, x.tobytes())
+
     def _decode_whole(self, raw: bytes) -> tuple[Optional[str], str, str]:
         """(command, text, grammar text) of a whole utterance, normalised with its own mean.
 

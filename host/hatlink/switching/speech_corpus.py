@@ -19,6 +19,12 @@ The set (docs/speech.md):
   "repeat") are held out;
 * minimal pairs ("star", "stock", "stopped", …: one sound away from a
   command) are a third group, reported on their own.
+
+Real voices: :func:`human_recordings` reads the 14 recordings of people
+(read sentences, playing cards, digits) that Debian's
+``pocketsphinx-testdata`` package installs.  None of them is a command, so
+each must give None; the free decoding's word error rate on them shows
+how much better the acoustic model hears people than espeak-ng.
 """
 
 from __future__ import annotations
@@ -52,6 +58,7 @@ __all__ = [
     "build",
     "clips",
     "espeak_version",
+    "human_recordings",
 ]
 
 TUNE_VOICES = ("en-us", "en-gb+f2", "en-us+m3", "en-gb-x-rp+f4")
@@ -203,4 +210,53 @@ def build(selection: Iterable[Clip], cache_dir: os.PathLike[str] | str | None = 
             write_wav(tmp, pcm, rate)
             os.replace(tmp, p)  # never a half-written clip in the cache
         out.append((c, p))
+    return out
+
+
+#: where Debian's pocketsphinx-testdata puts its recordings
+TESTDATA_DIR = Path("/usr/share/pocketsphinx/test/data")
+
+#: its recordings of people (16 kHz mono; path under TESTDATA_DIR → what is said, from the
+#: package's transcription files and file names; "" where it gives none): CMU's test
+#: recordings and LibriVox readings (public domain), none of them a command
+HUMAN_RECORDINGS: tuple[tuple[str, str], ...] = (
+    ("cards/001.wav", "ten of clubs"),
+    ("cards/002.wav", "four queen of clubs"),
+    ("cards/003.wav", "seven of clubs"),
+    ("cards/004.wav", "five five"),
+    ("cards/005.wav", "eight of spades four of clubs seven of hearts"),
+    ("librivox/sense_and_sensibility_01_austen_64kb-0870.wav", "and mister john dashwood had then leisure to "
+     "consider how much there might be prudently in his power to do for them"),
+    ("librivox/sense_and_sensibility_01_austen_64kb-0880.wav", "he was not an ill disposed young man"),
+    ("librivox/sense_and_sensibility_01_austen_64kb-0890.wav",
+     "unless to be rather cold hearted and rather selfish is to be ill disposed"),
+    ("librivox/sense_and_sensibility_01_austen_64kb-0920.wav",
+     "had he married a more amiable woman he might have been made still more respectable than he was"),
+    ("librivox/sense_and_sensibility_01_austen_64kb-0930.wav", "he might even have been made amiable himself"),
+    ("goforward.raw", "go forward ten meters"),
+    ("numbers.raw", ""),  # what is said is not written down with these two ("": none of it is a command)
+    ("something.raw", ""),
+    ("tidigits/dhd.2934z.raw", "two nine three four zero"),
+)
+
+
+def human_recordings(root: os.PathLike[str] | str | None = None) -> list[tuple[str, np.ndarray, str]]:
+    """[(name, int16 samples at 16 kHz, what is said)] of :data:`HUMAN_RECORDINGS`.
+
+    ``.raw`` files are headerless 16-bit little-endian mono at 16 kHz
+    (pocketsphinx's own test data); WAVs are read and resampled as
+    :meth:`~hatlink.switching.speech.CommandRecognizer.recognize_file`
+    does.  :class:`SpeechError` when the package is not installed.
+    """
+    from .audio import load_pcm16
+
+    base = Path(root) if root is not None else TESTDATA_DIR
+    out = []
+    for rel, text in HUMAN_RECORDINGS:
+        p = base / rel
+        if not p.is_file():
+            raise SpeechError(f"{p} is missing: the recordings of people come with Debian's pocketsphinx-testdata "
+                              "(`sudo apt install pocketsphinx-testdata`, in tools/apt-packages.txt)")
+        pcm = np.fromfile(p, dtype="<i2").astype(np.int16) if p.suffix == ".raw" else load_pcm16(p)
+        out.append((rel, pcm, text))
     return out
