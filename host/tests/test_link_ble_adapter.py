@@ -18,11 +18,10 @@ from __future__ import annotations
 
 import asyncio
 import logging
-import os
 import signal
 import threading
 import time
-from typing import Any, Mapping
+from typing import Mapping
 
 import pytest
 from bleak.exc import BleakDBusError
@@ -34,7 +33,7 @@ from hatlink.errors import LinkError
 from hatlink.link import ble
 from hatlink.robots import Robot
 from hatlink.session import Session
-from test_link_ble import HAT, ADDR_A, collect, config_dir, fast, forever, paired  # noqa: F401 - config_dir: a fixture
+from test_link_ble import ADDR_A, HAT, collect, config_dir, fast, forever, paired  # noqa: F401 - config_dir: a fixture
 
 WAITING = "waiting for the Bluetooth adapter"
 

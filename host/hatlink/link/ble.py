@@ -108,15 +108,7 @@ def on_macos() -> bool:
     """True on macOS (CoreBluetooth: per-computer device UUIDs, no addresses)."""
     return PLATFORM == "darwin"
 
-#: D-Bus error names that mean the adapter (or BlueZ itself) is not there or
-#: not usable: bleak ``bluezdbus/defs.py`` BLUEZ_ERROR_NOT_READY (BlueZ
-#: ``src/adapter.c`` answers it while the adapter is powered off) and the bus's
-#: own "nobody owns org.bluez" (bluetoothd not running).
-NO_ADAPTER_DBUS_ERRORS = frozenset({
-    "org.bluez.Error.NotReady",
-    "org.freedesktop.DBus.Error.ServiceUnknown",
-    "org.freedesktop.DBus.Error.NameHasNoOwner",
-})
+
 #: The D-Bus answers when nobody owns ``org.bluez`` (bluetoothd not running,
 #: or not yet): bleak 3.1 ``bluezdbus/manager.py`` ``async_init`` calls
 #: ``GetManagedObjects`` on org.bluez and ``assert_reply`` raises the bus's
@@ -214,7 +206,7 @@ def adapter_trouble(e: BaseException) -> str | None:
     if isinstance(name, str):
         if name in DAEMON_GONE_DBUS_ERRORS:
             return "missing"
-        if name == "org.bluez.Error.NotReady":
+        if name == "org.bluez.Error.NotReady":  # bleak defs.BLUEZ_ERROR_NOT_READY; BlueZ src/adapter.c: powered off
             return "off"
         if name == ACCESS_DENIED_DBUS_ERROR:
             return "denied"
@@ -621,7 +613,7 @@ class BleTransport(Transport):
 
     # -- Transport --
     #: (first, longest) seconds between attempts while waiting for an adapter
-    ADAPTER_POLL_S: ClassVar[tuple[float, float]] = (0.25, 2.0)
+    ADAPTER_POLL_S: ClassVar[tuple[float, float]] = (0.25, 1.0)
 
     async def connect(self) -> None:
         """Find, connect, subscribe and check the link (see the module docstring).
