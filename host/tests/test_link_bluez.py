@@ -25,7 +25,9 @@ from fakeble import FakeRadio
 from hatlink.cli import main
 from hatlink.errors import LinkError
 from hatlink.link import ble
-from test_link_ble import ADDR_A, ADDR_B, HAT, REPLY_BYTES, collect, fast, forever, frame_bytes, host_ready, pair_with, wait_for
+from test_link_ble import (  # noqa: F401 - config_dir: the autouse fixture that keeps pairings out of ~/.config
+    ADDR_A, ADDR_B, HAT, REPLY_BYTES, collect, config_dir, fast, forever, frame_bytes, host_ready, pair_with, wait_for,
+)
 
 
 def in_progress() -> BleakDBusError:
