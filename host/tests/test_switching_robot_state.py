@@ -11,7 +11,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-import pytest
 
 from hatlink.orientation import euler_to_quat
 from hatlink.protocol import FLAG_BUTTON, Frame
