@@ -15,3 +15,11 @@ DATA = Path(__file__).resolve().parent / "data"
 @pytest.fixture(scope="session")
 def vectors() -> dict:
     return json.loads((ROOT / "docs" / "protocol-v1-vectors.json").read_text())
+
+
+@pytest.fixture(autouse=True)
+def _own_config_dir(tmp_path_factory: pytest.TempPathFactory, monkeypatch: pytest.MonkeyPatch) -> None:
+    """No test reads or writes the real ~/.config/hatlink (pairings, pins): each test, and
+    every process it starts, gets an empty config folder of its own.  A test that sets
+    ``HATLINK_CONFIG_DIR`` itself (or removes it, to test the fallbacks) overrides this."""
+    monkeypatch.setenv("HATLINK_CONFIG_DIR", str(tmp_path_factory.mktemp("hatlink-config")))
