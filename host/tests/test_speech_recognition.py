@@ -24,7 +24,7 @@ from hatlink.switching import speech_corpus as corpus
 from hatlink.switching.audio import load_pcm16, read_wav, to_mono
 from hatlink.switching.speech import COMMANDS, CommandRecognizer, RecognizerParams
 from hatlink.switching.speech_stream import FRAME_S, Endpointer, EndpointParams, StreamingRecognizer
-from speechkit import espeak
+from speechkit import espeak, recognize_files
 
 #: measured on the held-out split (docs/speech.md: 100/144 commands, 260/264
 #: rejected), less a margin of a few clips (94/144, 257/264)
@@ -38,9 +38,11 @@ def rec() -> CommandRecognizer:
 
 
 @pytest.fixture(scope="module")
-def held_out(rec: CommandRecognizer) -> list[tuple[corpus.Clip, object, str | None]]:
+def held_out() -> list[tuple[corpus.Clip, object, str | None]]:
     espeak()
-    return [(c, p, rec.recognize_file(p)) for c, p in corpus.build(corpus.clips("held-out", ("command", "oog")))]
+    built = corpus.build(corpus.clips("held-out", ("command", "oog")))
+    answers = recognize_files([p for _, p in built])  # CommandRecognizer().recognize_file, on two processes
+    return [(c, p, r) for (c, p), r in zip(built, answers)]
 
 
 def test_the_set_is_what_the_issue_asks_for() -> None:
