@@ -147,7 +147,8 @@ class _FollowsRobot(_Queue):
         self._own_started = False
 
     def attach(self, robot: RobotView) -> None:
-        """Read the mode and the started state from ``robot`` from now on."""
+        """Read the mode and the started state from ``robot`` from now on
+        (the operator's own memory of its decisions is no longer kept)."""
         self._robot = robot
 
     @property
@@ -163,6 +164,8 @@ class _FollowsRobot(_Queue):
 
     def push(self, t: float, action: str, mode: str | None = None) -> None:
         super().push(t, action, mode)
+        if self._robot is not None:
+            return  # attached: the robot's own state is read, never this memory
         if action == "start":
             self._own_started = True
         elif action in ("stop", "cancel"):
