@@ -841,10 +841,7 @@ def allow_unpaired(url: str) -> str:
 
     Raises :class:`LinkError` for other schemes, where ``any`` means nothing.
     """
-    scheme = url.split(":", 1)[0].strip().lower() if ":" in url else ""
-    if scheme != "ble":
-        raise LinkError(f"--any applies to ble: links only (pairing is a Bluetooth matter), not to {url!r}")
-    return url + ("&" if "?" in url else "?") + "any=1"
+    return _with_ble_option(url, "any=1", "--any applies to ble: links only (pairing is a Bluetooth matter)")
 
 
 def with_adapter_wait(url: str, seconds: float) -> str:
@@ -852,9 +849,17 @@ def with_adapter_wait(url: str, seconds: float) -> str:
 
     Raises :class:`LinkError` for other schemes or a value that is not >= 0 seconds.
     """
-    scheme = url.split(":", 1)[0].strip().lower() if ":" in url else ""
-    if scheme != "ble":
-        raise LinkError(f"--adapter-wait applies to ble: links only (it waits for a Bluetooth adapter), not to {url!r}")
+    waiting = _with_ble_option(url, f"adapter_wait={seconds!r}",
+                               "--adapter-wait applies to ble: links only (it waits for a Bluetooth adapter)")
     if not seconds >= 0:
         raise LinkError(f"--adapter-wait {seconds:g}: give a number of seconds >= 0 (0: do not wait, inf: for ever)")
-    return url + ("&" if "?" in url else "?") + f"adapter_wait={seconds!r}"
+    return waiting
+
+
+def _with_ble_option(url: str, option: str, only_ble: str) -> str:
+    """``url`` with the query ``option`` ("key=value") added; :class:`LinkError`
+    ``only_ble`` (what the option is for) when ``url`` is not a ``ble:`` link."""
+    scheme = url.split(":", 1)[0].strip().lower() if ":" in url else ""
+    if scheme != "ble":
+        raise LinkError(f"{only_ble}, not to {url!r}")
+    return url + ("&" if "?" in url else "?") + option
