@@ -224,9 +224,9 @@ def adapter_trouble(e: BaseException) -> str | None:
     return None
 
 
-def _no_adapter(e: BaseException, kind: str | None = None) -> NoAdapterError:
-    """The error for adapter trouble ``e`` (of ``kind``, by default :func:`adapter_trouble`'s)."""
-    err = no_adapter_error(kind or adapter_trouble(e) or "missing", _detail(e))
+def _no_adapter(e: BaseException) -> NoAdapterError:
+    """The error for adapter trouble ``e`` (of :func:`adapter_trouble`'s kind)."""
+    err = no_adapter_error(adapter_trouble(e) or "missing", _detail(e))
     err.why = _why_missing(e)
     return err
 
