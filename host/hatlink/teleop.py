@@ -379,6 +379,10 @@ class Teleop:
         self._dev_ms = ms
         return self.update(self.sample_from_frame(frame, self._dev_total_ms / 1000.0), now_s)
 
+    def usable(self, frame: "Frame") -> bool:
+        """Whether ``frame`` gives a valid sample under this profile (what a calibration takes)."""
+        return self.sample_from_frame(frame, 0.0).valid
+
     def sample_from_frame(self, frame: "Frame", t_s: float) -> Sample:
         """The Sample a Frame gives under this profile at time ``t_s`` (invalid if flagged or bad)."""
         # Frame.quat_norm: the one definition, the safety gate judges frames by it too

@@ -209,3 +209,25 @@ def test_a_session_attaches_the_robot_to_the_operator():
     sess.teleop.set_mode("gripper")  # the robot's mode is what the operator reads
     assert op.mode == "gripper" and not op.started
     assert "to start" in switch_prompt(op, 0.0)
+
+
+def test_the_assumed_start_waits_for_a_frame_the_sessions_own_profile_takes():
+    """CyclingOperator(after_first_frame=True) counts its start from the first frame Teleop
+    would take under the session's profile: here a strict quat_norm_tol (0.01) rejects the
+    first 2 s of frames (norm 1.03, inside the default 0.05), so the start is at 3 s, and
+    the calibration fills and the robot drives."""
+    from dataclasses import replace
+
+    from hatlink.profiles import load_profile
+    from hatlink.switching import CyclingOperator
+
+    strict = replace(load_profile("paper"), quat_norm_tol=0.01)
+    sess = Session(operator=CyclingOperator(1.0, after_first_frame=True), profile=strict)
+    for k in range(160):
+        t = k * DT
+        scale = 1.03 if t < 2.0 else 1.0
+        w, x, y, z = (int(round(float(c) * 16384 * scale)) for c in euler_to_quat(0.0, 30.0 if t > 5.0 else 0.0, 0.0))
+        sess.frame(t, Frame(k, int(round(t * 1000)), w, x, y, z, 0xFF, 0))
+    assert sess.start_t is not None and abs(sess.start_t - 3.0) < 1e-6
+    assert sess.teleop.calibration_failures == 0
+    assert moved(sess, 5.5, 8.0) > 0.0

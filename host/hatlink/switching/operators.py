@@ -16,7 +16,7 @@ from __future__ import annotations
 from typing import TYPE_CHECKING, Any, Iterable, Protocol, Tuple
 
 from ..errors import ConfigError
-from ..profiles import MODES, Profile, next_mode
+from ..profiles import MODES, next_mode
 
 if TYPE_CHECKING:
     from ..protocol import Frame
@@ -80,6 +80,11 @@ class RobotView(Protocol):
     def started(self) -> bool:
         """True while a start is in force (moving, or calibrating to move), also
         under an open switch that began there; False when idle or stopped."""
+        ...
+
+    def usable(self, frame: "Frame") -> bool:
+        """Whether ``frame`` is a head pose the robot would take (no sensor fault,
+        a unit quaternion, a pose the mounting can read), under its profile."""
         ...
 
 
@@ -259,18 +264,15 @@ class RecordedOperator(_Queue):
             self.push(t, a, m)
 
 
-#: A frame is a usable head pose for :class:`CyclingOperator`'s start when its
-#: quaternion's norm is within this of 1 (the profiles' default, as Teleop judges it).
-_USABLE_NORM_TOL = Profile.quat_norm_tol
-
-
 class CyclingOperator(_Queue):
     """For a capture without decisions: start at ``start_s``, each shake → the next mode.
 
     ``after_first_frame``: ``start_s`` counts from the first usable frame (no
-    sensor fault, a unit quaternion) instead of from session time 0, so a hat
-    that boots late, or a robot that takes seconds to open, does not put the
-    start before there is anything to calibrate on.
+    sensor fault, a unit quaternion: as the attached robot judges it, under
+    the session's profile; unattached, under the default profile) instead of
+    from session time 0, so a hat that boots late, or a robot that takes
+    seconds to open, does not put the start before there is anything to
+    calibrate on.
     """
 
     def __init__(self, start_s: float, initial_mode: str = "drive", speech_delay_s: float = 0.8,
@@ -282,9 +284,20 @@ class CyclingOperator(_Queue):
             self.push(start_s, "start")
         self._mode = initial_mode
         self.speech_delay_s = speech_delay_s
+        self._robot: RobotView | None = None
+
+    def attach(self, robot: RobotView) -> None:
+        """Judge the first usable frame as ``robot`` does (the session's Teleop, its profile)."""
+        self._robot = robot
 
     def on_frame(self, t_s: float, frame: "Frame") -> None:
-        if self._waiting_for_frame and not frame.sensor_fault and abs(frame.quat_norm - 1.0) <= _USABLE_NORM_TOL:
+        if not self._waiting_for_frame:
+            return
+        if self._robot is None:
+            from ..teleop import Teleop
+
+            self._robot = Teleop()  # used alone: the default profile's judgement
+        if self._robot.usable(frame):
             self._waiting_for_frame = False
             self.push(t_s + self.start_s, "start")
 
