@@ -9,14 +9,13 @@ real rclpy node and reads the domain the node joined.
 
 from __future__ import annotations
 
-import random
-
 import pytest
 
 from hatlink.cli import build_parser
 from hatlink.commands.webopts import start_web
 from hatlink.errors import ConfigError
 from hatlink.live.camera import Ros2Camera, open_camera
+from ros2_stand_in import domain_id
 
 
 def test_the_camera_takes_the_commands_domain_range_and_peers_unless_its_text_says() -> None:
@@ -32,7 +31,7 @@ def test_the_camera_takes_the_commands_domain_range_and_peers_unless_its_text_sa
 
 
 def test_teleop_web_camera_joins_the_domain_of_ros_domain_id() -> None:
-    domain = random.randint(101, 200)
+    domain = domain_id(2)  # this run's, away from the other modules' and from 0 (ros2_stand_in.py)
     args = build_parser().parse_args(["teleop", "sim:calm", "--web", "0", "--camera", "ros2:/hatlink_test/cam",
                                       "--ros-domain-id", str(domain)])
     web = start_web(args)
