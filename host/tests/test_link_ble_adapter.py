@@ -31,6 +31,7 @@ from fakeble import FakeRadio
 from hatlink.cli import main
 from hatlink.errors import LinkError
 from hatlink.link import ble
+from hatlink.link.base import LinkLost
 from hatlink.robots import Robot
 from hatlink.session import Session
 from test_link_ble import ADDR_A, HAT, collect, config_dir, fast, forever, paired  # noqa: F401 - config_dir: a fixture
@@ -326,3 +327,20 @@ def test_the_wait_does_not_use_up_the_sessions_time():
     assert rec.tick_t[-1] >= 0.9
     assert all(wall >= t0 + 1.5 for wall, _, _ in robot.calls)  # nothing reached the robot while waiting
     assert robot.calls  # and it was run (and stopped) after
+
+
+def test_what_the_wait_was_for_is_forgotten_once_an_attempt_fails_for_another_reason():
+    # the adapter comes, but the hat is not there: that failure, not the wait, is the news
+    radio = FakeRadio()  # no hat at all
+
+    async def main_():
+        radio.available = False
+        asyncio.get_running_loop().call_later(0.5, setattr, radio, "available", True)
+        hat = hatlink.aopen(f"ble:{HAT}?any=1", **fast(radio))
+        with pytest.raises((LinkError, LinkLost)) as e:  # LinkLost: the link retries; LinkError: it gives up
+            await hat.transport.connect()
+        assert WAITING not in str(e.value)
+        assert radio.scan_attempts >= 2  # it did wait first
+        assert hat.transport.waiting is None
+
+    asyncio.run(main_())

@@ -631,22 +631,24 @@ class BleTransport(Transport):
         poll = Backoff(*self.ADAPTER_POLL_S)
         since: float | None = None  # monotonic s when the adapter was first found missing
         self.waiting = None
-        while True:
-            try:
-                await self._connect_counted()
-                self.waiting = None
-                return
-            except NoAdapterError as e:
-                if since is None and e.kind == "missing":
-                    since = time.monotonic()
+        try:
+            while True:
                 try:
+                    await self._connect_counted()
+                    break
+                except NoAdapterError as e:
+                    if since is None and e.kind == "missing":
+                        since = time.monotonic()
                     delay = self._adapter_retry(e, since, poll.next())
-                except BaseException:
-                    self.waiting = None
-                    raise
-            # cancelled here (the link's connect_timeout_s, Ctrl-C): nothing is
-            # open; ``waiting`` still says what the wait was for
-            await asyncio.sleep(delay)
+                await asyncio.sleep(delay)
+        except asyncio.CancelledError:
+            # the link's connect_timeout_s or Ctrl-C: nothing is open, and
+            # ``waiting`` still says what the wait was for (the link quotes it)
+            raise
+        except BaseException:
+            self.waiting = None  # the attempt's own error is the news now
+            raise
+        self.waiting = None
 
     def _adapter_retry(self, e: NoAdapterError, since: float | None, delay: float) -> float:
         """Seconds to wait before trying again after ``e`` (the adapter missing
