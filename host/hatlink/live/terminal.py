@@ -26,6 +26,7 @@ head (``◀``/``▶`` at an end when it is off the scale), ``│`` the zero.
 
 from __future__ import annotations
 
+import logging
 import time
 from typing import TYPE_CHECKING, Any, Callable
 
@@ -403,6 +404,7 @@ class LiveMonitor:
         self.view = TerminalView(self.observer)
         self.live = Live(self.view, console=self.console, refresh_per_second=refresh_hz,
                          redirect_stdout=False, redirect_stderr=False)
+        self._swapped: list[tuple[logging.StreamHandler[Any], Any]] = []  #: (handler, its own stream) while running
 
     def start(self) -> "LiveMonitor":
         self._route_logging()
@@ -416,10 +418,9 @@ class LiveMonitor:
         garbles the view; the console's own ``print`` keeps the view below the
         log.  The handlers are put back by :meth:`stop`.
         """
-        import logging
         import sys
 
-        self._swapped: list[tuple[logging.StreamHandler[Any], Any]] = []
+        self._swapped = []
         for h in logging.getLogger().handlers:
             if type(h) is logging.StreamHandler and h.stream in (sys.stderr, sys.stdout, sys.__stderr__):
                 self._swapped.append((h, h.stream))
@@ -428,7 +429,7 @@ class LiveMonitor:
     def stop(self) -> None:
         """Draw the final view and stop redrawing."""
         self.live.stop()
-        for h, stream in getattr(self, "_swapped", []):
+        for h, stream in self._swapped:
             h.setStream(stream)
         self._swapped = []
         if not self.console.is_terminal:
