@@ -101,7 +101,7 @@ class AsyncHat:
         # (frame, monotonic receive time, host receive time), replaced as one
         # object so readers in other threads never see a mix of two frames.
         self._newest: tuple[Frame | None, float, float] = (None, -math.inf, math.nan)
-        self._last_chunk_t = math.nan  # the newest chunk's host time (s), for link events
+        self._last_chunk_t = math.nan  # the newest recorded chunk's host time (s), for link events
         self._status: Status | None = None
         self._queue_size = queue_size
         self._subscribers: list[collections.deque[tuple[float, Frame] | None]] = []
@@ -408,10 +408,10 @@ class AsyncHat:
 
     def _on_chunk(self, chunk: Chunk) -> None:
         data = chunk.data
-        self._last_chunk_t = chunk.host_time_s
         self._stats.bytes_received += len(data)
         self._stats.chunks_received += 1
-        if self._writer is not None:
+        if self._writer is not None:  # opened at the connection, before its first chunk
+            self._last_chunk_t = chunk.host_time_s  # only events in a capture need it
             self._writer.write(chunk.host_time_s, data, self.transport.scheme)
         mono = time.monotonic()
         got = split_packets(self.decoder.feed(data))
