@@ -51,7 +51,7 @@ from hatlink.switching import speech_corpus as corpus  # noqa: E402
 from hatlink.switching.audio import load_pcm16  # noqa: E402
 from hatlink.switching.speech import CommandRecognizer, RecognizerParams  # noqa: E402
 
-from hatlink.switching.speech_stream import EndpointParams, StreamingRecognizer  # noqa: E402
+from hatlink.switching.speech_stream import FRAME_SAMPLES, EndpointParams, StreamingRecognizer, Utterance  # noqa: E402
 
 
 def _fields(cls: type, sets: list[str]) -> dict[str, object]:
@@ -125,9 +125,7 @@ def main(argv: list[str] | None = None) -> int:
         # recognize_file's (the tests check that streaming and files agree)
         pcm = load_pcm16(path)
         stream = StreamingRecognizer(rec, params=ep_params)
-        utts = []
-        for i in range(0, len(pcm), 480):
-            utts += stream.feed(pcm[i : i + 480])
+        utts = _feed_blocks(stream, pcm)
         end_w, end_c = time.perf_counter(), time.process_time()
         utts += stream.finish()
         after_end_wall.append(time.perf_counter() - end_w)
@@ -202,6 +200,14 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
+def _feed_blocks(stream: StreamingRecognizer, pcm: np.ndarray) -> list[Utterance]:
+    """``pcm`` fed in 30 ms blocks, as a microphone delivers it: the utterances that ended."""
+    utts: list[Utterance] = []
+    for i in range(0, len(pcm), FRAME_SAMPLES):
+        utts += stream.feed(pcm[i : i + FRAME_SAMPLES])
+    return utts
+
+
 def _wer(ref: str, hyp: str) -> tuple[int, int]:
     """(word edits, reference words): Levenshtein distance over words."""
     r, h = ref.split(), hyp.split()
@@ -221,10 +227,7 @@ def _human(rec: CommandRecognizer, ep_params: EndpointParams) -> None:
     lines = []
     for name, pcm, said in recs:
         stream = StreamingRecognizer(rec, params=ep_params)
-        utts = []
-        for i in range(0, len(pcm), 480):
-            utts += stream.feed(pcm[i : i + 480])
-        utts += stream.finish()
+        utts = _feed_blocks(stream, pcm) + stream.finish()
         got = next((u.command for u in utts if u.command is not None), None)
         rejected += got is None
         heard = " ".join(u.text for u in utts)

@@ -282,8 +282,12 @@ class CommandRecognizer:
         g = 1 + nw + (self._fsg_dec is not None)
         return texts[0], texts[1 : 1 + nw], texts[1 + nw] if self._fsg_dec is not None else "", texts[g:]
 
-    def _decide(self, text: str, gtext: str, wtexts: list[str], ss_texts: list[str]) -> tuple[Optional[str], str]:
-        """(the command or None, what was heard) from each decoder's text (the module docstring's rules)."""
+    def _decide(self, text: str, gtext: str, wtexts: Iterable[str], ss_texts: Iterable[str]) -> tuple[Optional[str], str]:
+        """(the command or None, what was heard) from each decoder's text (the module docstring's rules).
+
+        ``wtexts`` (the warped decodings) and ``ss_texts`` (the start check)
+        are read only when a rule needs them, and only as far as it needs.
+        """
         command = text if text in COMMANDS else None
         if self._fsg_dec is not None:
             if command is not None and gtext != command:
@@ -339,34 +343,28 @@ class CommandRecognizer:
         """
         if self._fsg_dec is None:
             raise SpeechError("grammar_only needs the grammar decoder: RecognizerParams(second_opinion=True)")
-        x = np.asarray(pcm16, dtype=np.int16).reshape(-1)
-        if self.params.noise_floor > 0:  # as every decoding gets it
-            noise = np.random.default_rng(self._rng_seed).standard_normal(len(x)) * self.params.noise_floor
-            x = np.clip(x + noise, -32768, 32767).astype(np.int16)
+        x = self._with_noise_floor(pcm16, np.random.default_rng(self._rng_seed))  # as every decoding gets it
         return self._whole(self._fsg_dec, x.tobytes())
+
+    def _with_noise_floor(self, pcm16: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """int16 samples with ``params.noise_floor`` (RMS) of white noise from ``rng`` added."""
+        x = np.asarray(pcm16, dtype=np.int16).reshape(-1)
+        if self.params.noise_floor > 0 and len(x):
+            x = np.clip(x + rng.standard_normal(len(x)) * self.params.noise_floor, -32768, 32767).astype(np.int16)
+        return x
 
     def _decode_whole(self, raw: bytes) -> tuple[Optional[str], str, str]:
         """(command, text, grammar text) of a whole utterance, normalised with its own mean.
 
-        The same rules as :meth:`_decide`; the decoders that cannot change
-        the answer are not run (the warps only when the grammar heard a
-        command that the competing words did not, the start check only for
-        "start").
+        :meth:`_decide`'s rules; the warped decodings and the start check
+        are handed to it unevaluated, so each decodes only when the rules
+        consult it, and they stop at the first that settles the answer.
         """
         text = self._whole(self._lm_dec, raw)
         gtext = self._whole(self._fsg_dec, raw) if self._fsg_dec is not None else ""
-        wtexts: list[str] = []
-        if gtext in COMMANDS and text != gtext:  # as _decide consults them
-            for dec in self._warp_decs:
-                wtexts.append(self._whole(dec, raw))
-                if wtexts[-1] == gtext:
-                    break
-        command, text = self._decide(text, gtext, wtexts, [])
-        if command == "start":
-            for dec in self._ss_decs:
-                if self._whole(dec, raw) != "start":
-                    log.debug("speech: 'start' does not always beat 'stop' alone: rejected")
-                    return None, text, gtext
+        warps = (self._whole(dec, raw) for dec in self._warp_decs)
+        checks = (self._whole(dec, raw) for dec in self._ss_decs)
+        command, text = self._decide(text, gtext, warps, checks)
         return command, text, gtext
 
     @staticmethod
@@ -425,11 +423,8 @@ class Decoding:
         """More of the utterance (int16 mono at 16 kHz, any length)."""
         self._check()
         t0 = time.perf_counter()
-        x = np.asarray(pcm16, dtype=np.int16).reshape(-1)
+        x = self._rec._with_noise_floor(pcm16, self._rng)
         if len(x):
-            if self._rec.params.noise_floor > 0:
-                noise = self._rng.standard_normal(len(x)) * self._rec.params.noise_floor
-                x = np.clip(x + noise, -32768, 32767).astype(np.int16)
             raw = x.tobytes()
             if self._rec.params.whole_fallback:
                 self._raw.append(raw)  # kept only for the fallback

@@ -43,7 +43,7 @@ from typing import Iterable, Optional
 import numpy as np
 
 from ..errors import SpeechError
-from .audio import to_mono, to_pcm16, write_wav
+from .audio import load_pcm16, to_mono, to_pcm16, write_wav
 from .feedback import espeak_wav
 from .speech import COMMANDS
 
@@ -248,8 +248,6 @@ def human_recordings(root: os.PathLike[str] | str | None = None) -> list[tuple[s
     :meth:`~hatlink.switching.speech.CommandRecognizer.recognize_file`
     does.  :class:`SpeechError` when the package is not installed.
     """
-    from .audio import load_pcm16
-
     base = Path(root) if root is not None else TESTDATA_DIR
     out = []
     for rel, text in HUMAN_RECORDINGS:
