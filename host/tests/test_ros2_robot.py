@@ -306,6 +306,28 @@ def test_a_joint_topic_nobody_reads_is_a_warning_at_open(stand_in, caplog):
         robot.open()
         robot.close()
     assert not any("arm, wrist and gripper" in r.getMessage() for r in caplog.records)
+    assert not any("although" in r.getMessage() for r in caplog.records)  # the stand-in reads cmd_vel too
+
+
+def test_a_cmd_vel_nobody_reads_after_navigation_mode_is_a_warning_at_open(stand_in, caplog):
+    """The driver answered the navigation-mode call but nothing listens on our cmd_vel (a driver
+    launched without the remapping): after waiting up to the service timeout, the user is told."""
+    import time
+
+    from hatlink.robots.ros2 import Ros2Robot
+    from hatlink.ros2.node import RosNode, RosOptions
+
+    robot = Ros2Robot(RosNode(RosOptions(domain_id=DOMAIN_ID)), cmd_vel="/nobody/cmd_vel", stop_service=None,
+                      service_timeout_s=3.0)  # also the service discovery's wait: not shorter
+    with caplog.at_level("WARNING", logger="hatlink.robots.ros2"):
+        t0 = time.monotonic()
+        robot.open()
+        waited = time.monotonic() - t0
+        robot.close()
+    msgs = [r.getMessage() for r in caplog.records]
+    assert any("nothing subscribes to /nobody/cmd_vel although /switch_to_navigation_mode answered" in m
+               for m in msgs), msgs
+    assert waited >= 3.0  # it waited the service timeout for discovery before saying so
 
 
 def test_services_can_be_left_out_and_the_default_qos_is_reliable_depth_1_volatile(stand_in):
