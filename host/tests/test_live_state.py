@@ -246,13 +246,18 @@ def test_link_health_on_a_simulated_hat_with_a_dropped_link():
 
 
 def test_frames_lost_counts_every_gap_as_it_comes():
+    """Frames fed as bytes, as from the radio: the decoder finds each jump in seq, the session
+    notes the loss, and the observer's snapshot at the next frame counts it."""
+    from hatlink.protocol import encode
+
     s = Session(operator=ScriptedOperator(None, []))
     obs = LiveStateObserver(s)
-    lost = 0
+    s.feed(0.0, encode(frame(0)))
+    lost, seq = 0, 0
     for i, n in enumerate((3, 1, 7)):
-        s.note_loss(i + 0.5, n)
+        seq += n + 1  # n frames never arrive
+        s.feed(i + 0.5, encode(frame(seq)))
         lost += n
-        obs.on_event(i + 0.5, "gap", {})
         assert obs.latest.link.frames_lost == lost
         assert LiveState.from_session(s).link.frames_lost == lost  # the observer-less path sums
     again = LiveStateObserver(s)  # a second observer starts late and still counts the earlier gaps
