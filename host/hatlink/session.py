@@ -412,7 +412,7 @@ class Session:
         self.hat = hat
         transport = hat.transport
         realtime = bool(transport.realtime)
-        mono0 = math.nan  # the clock at session time 0: set once the robot is open (below)
+        mono0 = math.nan  # the clock at session time 0: the robot open, then the first connection (below)
         origin = [math.nan]  # host (Unix) time of session time 0
         counted = [0, 0]  # frames the link's decoder found lost so far; the "session" event written
         closed = asyncio.Event()
@@ -462,7 +462,9 @@ class Session:
                 counted[0] = n
             self.frame(t, frame)
 
-        connected = [False]  # the link has connected once
+        # the link has connected once: a hat given that connected before (connected now, or
+        # lost and reconnecting) keeps session time 0 at the robot's opening (below)
+        connected = [hat.stats.connects > 0]
 
         def on_state(state: str) -> None:
             nonlocal mono0
@@ -484,9 +486,9 @@ class Session:
         hat.on_state.append(on_state)
         self.robot.open()
         self.robot_open = True
-        # session time 0 is when the robot is ready and the link starts: a robot that
-        # takes seconds to open (stretch_body's start-up, a ROS service) must not use up
-        # the time a script or the user gives from the start
+        # session time 0 is when the robot is ready (a robot that takes seconds to open,
+        # stretch_body's start-up or a ROS service, must not use up the time a script or
+        # the user gives from the start), or later, when a link that never connected does
         mono0 = clock()
         if realtime:
             origin[0] = time.time()
@@ -502,7 +504,6 @@ class Session:
                 await asyncio.wait({starting}, timeout=0.05)
             if not starting.cancelled():
                 starting.result()  # the link's error, if it could not connect
-            connected[0] = connected[0] or hat.state == CONNECTED  # an AsyncHat given already connected
             while not closed.is_set():
                 if stop is not None and stop.is_set():
                     break

@@ -34,7 +34,7 @@ from hatlink.link import ble
 from hatlink.link.base import LinkLost
 from hatlink.robots import Robot
 from hatlink.session import Session
-from test_link_ble import ADDR_A, HAT, collect, config_dir, fast, forever, paired  # noqa: F401 - config_dir: a fixture
+from test_link_ble import ADDR_A, HAT, collect, config_dir, fast, forever, paired, wait_for  # noqa: F401 - config_dir: a fixture
 
 WAITING = "waiting for the Bluetooth adapter"
 
@@ -344,3 +344,31 @@ def test_what_the_wait_was_for_is_forgotten_once_an_attempt_fails_for_another_re
         assert hat.transport.waiting is None
 
     asyncio.run(main_())
+
+
+def test_a_hat_given_while_it_is_lost_keeps_the_sessions_clock_when_it_reconnects():
+    # session time 0 is the first connection only for a link that never connected:
+    # a hat that had (lost now, reconnecting) must not restart the clock when it is
+    # back, or the ticks stop for as long as it was lost and the run overruns its time
+    radio = FakeRadio()
+    streaming_hat(radio)
+    robot = RecordingRobot()
+
+    async def main_():
+        hat = hatlink.aopen(f"ble:{HAT}", **fast(radio))
+        await hat.start()
+        assert len(await collect(hat, 3)) == 3
+        radio.bluetoothd_restart(down_s=1.0)
+        assert await wait_for(lambda: hat.state == "lost", 1.0)
+        session = Session(hat, robot)
+        t0 = time.monotonic()
+        await session.arun(duration_s=2.0)
+        return session, hat, time.monotonic() - t0
+
+    session, hat, took = asyncio.run(main_())
+    rec = session.record()
+    assert hat.stats.connects == 2  # it was back within the run
+    assert took < 2.0 + 0.6  # the run's own 2 s, not 2 s after the reconnection
+    gaps = [b - a for a, b in zip(rec.tick_t[:-1], rec.tick_t[1:])]
+    assert rec.tick_t[0] < 0.5 and rec.tick_t[-1] >= 1.9 and max(gaps) < 0.5, gaps  # ticks all the way
+    assert list(rec.frame_t) == sorted(rec.frame_t)
